@@ -1,0 +1,40 @@
+//! scenefilter-msgs: the ROS 2 (Jazzy) message types scenefilter speaks, laid out exactly as
+//! ROS 2 puts them on the wire (CDR), with their `ros2msg` schema texts, conversions to
+//! `image` buffers and nalgebra, and rosbag2 files (MCAP and sqlite3).
+//!
+//! Every type implements [`RosMessage`], which names it the way ROS does
+//! (`sensor_msgs/msg/Image`) and carries the definition text rosbag2 and MCAP store.
+
+pub mod bag;
+pub mod builtin_interfaces;
+pub mod cdr;
+pub mod diagnostic_msgs;
+pub mod geometry;
+pub mod geometry_msgs;
+pub mod image;
+pub mod nav_msgs;
+pub mod rosgraph_msgs;
+pub mod sensor_msgs;
+pub mod std_msgs;
+pub mod tf2_msgs;
+
+mod schema;
+
+pub use cdr::{from_cdr, to_cdr, CdrError};
+
+/// A ROS 2 message type: its name as ROS spells it and its `.msg` definition.
+pub trait RosMessage: serde::Serialize + serde::de::DeserializeOwned {
+    /// The package, e.g. `sensor_msgs`.
+    const PACKAGE: &'static str;
+    /// The type's short name, e.g. `Image`.
+    const NAME: &'static str;
+
+    /// The full ROS 2 name, `sensor_msgs/msg/Image`, as rosbag2 metadata writes it.
+    fn type_name() -> String {
+        format!("{}/msg/{}", Self::PACKAGE, Self::NAME)
+    }
+
+    /// The `ros2msg` schema text: this type's `.msg` text, then each type it depends on
+    /// after a line of 80 `=` and `MSG: pkg/Type`, as MCAP and rosbag2 store it.
+    fn definition() -> String;
+}

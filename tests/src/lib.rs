@@ -1,0 +1,2 @@
+//! End-to-end tests that cross crates live in `tests/tests/`; this library holds their
+//! shared helpers (paths to fixtures, loopback DDS set-up).
