@@ -4,7 +4,7 @@
 //! Optical flow (`32FC2`) is held as an `ImageBuffer<LumaA<f32>>`: channel 0 is u
 //! (pixels to the right), channel 1 is v (pixels down).
 
-use image::{GrayImage, ImageBuffer, Luma, LumaA, RgbImage, RgbaImage};
+pub use image::{GrayImage, ImageBuffer, Luma, LumaA, Rgb, RgbImage, Rgba, RgbaImage};
 
 use crate::sensor_msgs::Image;
 use crate::std_msgs::Header;
