@@ -20,9 +20,7 @@ macro_rules! dispatch {
         )*
         return Ok(None);
     }};
-    (@names [$($ty:ty),* $(,)?]) => {
-        vec![$(<$ty as RosMessage>::type_name()),*]
-    };
+};
 }
 
 macro_rules! all_types {
@@ -78,7 +76,7 @@ pub fn known_types() -> Vec<String> {
 /// True when [`decode_value`] can decode this type.
 pub fn is_known(type_name: &str) -> bool {
     let name = normalise_type_name(type_name);
-    known_types().iter().any(|t| *t == name)
+    known_types().contains(&name)
 }
 
 /// Decodes CDR (with its encapsulation header) of the named type; `Ok(None)` when the

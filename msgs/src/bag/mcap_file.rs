@@ -158,6 +158,21 @@ impl McapFileReader {
                         mcap::McapError::UnexpectedEof => {
                             self.truncated("the file ends in the middle of a record")
                         }
+                        // A writer that died mid-chunk leaves the chunk's length unwritten
+                        // (all ones) or pointing past the end of the file.
+                        mcap::McapError::RecordTooLarge { len, .. }
+                            if self
+                                .next_record_offset
+                                .saturating_add(9)
+                                .saturating_add(len)
+                                > self.file_len =>
+                        {
+                            self.truncated(if len == u64::MAX {
+                                "a chunk was never finished".to_owned()
+                            } else {
+                                format!("a record of {len} bytes runs past the end of the file")
+                            })
+                        }
                         other => self.mcap_error(self.next_record_offset, other),
                     };
                     self.deferred_error = Some(error);
