@@ -20,7 +20,6 @@ macro_rules! dispatch {
         )*
         return Ok(None);
     }};
-};
 }
 
 macro_rules! all_types {
