@@ -1,2 +1,48 @@
-//! End-to-end tests that cross crates live in `tests/tests/`; this library holds their
-//! shared helpers (paths to fixtures, loopback DDS set-up).
+//! Shared helpers of scenefilter's end-to-end tests (the tests themselves are in
+//! `tests/tests/`): locating fixtures, and keeping every DDS participant inside a private
+//! network namespace on loopback, as the project's network rule requires.
+
+use std::net::Ipv4Addr;
+use std::path::PathBuf;
+use std::process::Command;
+
+/// Set in the environment of a process that runs inside the private namespace.
+pub const NETNS_MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
+
+/// `../shared/fixtures` seen from the repository root.
+pub fn fixtures() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+}
+
+/// Ensures the calling test runs in a private network namespace whose only interface is
+/// `lo`. Returns `true` when the caller is already inside one and should run its body.
+/// Otherwise re-runs exactly this test of the current test binary under `unshare -n`,
+/// asserts that it passed, and returns `false` (the caller then returns).
+///
+/// `test_path` is the test's path inside its binary, e.g. `image_and_odometry_over_loopback`.
+pub fn in_private_netns(test_path: &str) -> bool {
+    if std::env::var_os(NETNS_MARKER).is_some() {
+        return true;
+    }
+    let exe = std::env::current_exe().expect("test binary path");
+    let status = Command::new("unshare")
+        .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
+        .arg(&exe)
+        .args([test_path, "--exact", "--nocapture", "--test-threads=1"])
+        .env(NETNS_MARKER, "1")
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("ROS_LOCALHOST_ONLY", "1")
+        .status()
+        .expect("cannot run `unshare -n` (needs root and util-linux)");
+    assert!(status.success(), "{test_path} failed inside its private network namespace: {status}");
+    false
+}
+
+/// A ros2-client context on `domain` whose participant speaks only on 127.0.0.1.
+pub fn loopback_context(domain: u16) -> ros2_client::Context {
+    let dp = rustdds::DomainParticipantBuilder::new(domain)
+        .with_only_networks([Ipv4Addr::LOCALHOST])
+        .build()
+        .expect("DDS participant on loopback");
+    ros2_client::Context::from_domain_participant(dp).expect("ros2-client context")
+}
