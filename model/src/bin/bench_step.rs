@@ -1,0 +1,183 @@
+//! Benchmark of the network on the default CPU backend: a streaming step (batch 1, 256x512 by
+//! default) or, with `--train`, a training step on a 6-frame clip (forward, losses, backward,
+//! Adam). Prints progress lines, then as its last line one JSON object:
+//! `{"ms_per_frame":..,"fps":..,"params":..,"peak_rss_mb":..}` (or `"ms_per_train_step"`), plus
+//! the backend and sizes.
+//!
+//! Run: `cargo run --release -p scenefilter-model --bin bench_step [-- --train]`.
+
+use std::time::Instant;
+
+use anyhow::{ensure, Context, Result};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use clap::Parser;
+use scenefilter_model::backend::{backend_name, default_device};
+use scenefilter_model::loss::{LossConfig, Targets};
+use scenefilter_model::net::{SceneFilterConfig, State, UpsampleMode};
+
+#[derive(Parser, Debug)]
+#[command(about = "Time a streaming step (or a training step) of the scenefilter network")]
+struct Args {
+    /// Time a training step on a clip instead of a streaming step.
+    #[arg(long)]
+    train: bool,
+    /// Input height.
+    #[arg(long, default_value_t = 256)]
+    height: usize,
+    /// Input width.
+    #[arg(long, default_value_t = 512)]
+    width: usize,
+    /// Frames per clip for --train.
+    #[arg(long, default_value_t = 6)]
+    clip: usize,
+    /// Timed iterations (default: 30 steps, or 5 training steps).
+    #[arg(long)]
+    iters: Option<usize>,
+    /// Untimed warm-up iterations.
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Use transposed-conv upsampling instead of bilinear.
+    #[arg(long)]
+    transposed: bool,
+    /// Pretrain mode (recurrent filters bypassed).
+    #[arg(long)]
+    pretrain: bool,
+}
+
+fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<f64>().ok())
+        })
+        .map(|kb| kb / 1024.0)
+        .unwrap_or(f64::NAN)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let (h, w) = (args.height, args.width);
+    let mut config = SceneFilterConfig::seed().with_pretrain(args.pretrain);
+    if args.transposed {
+        config = config.with_upsample(UpsampleMode::TransposedConv);
+    }
+    let classes = config.num_classes();
+    let device = default_device();
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
+    println!(
+        "backend {} | {}x{} | {} | rayon threads {threads}",
+        backend_name(),
+        h,
+        w,
+        if args.train { "train" } else { "step" }
+    );
+
+    if !args.train {
+        let model = config.init(&device).context("building the network")?;
+        let params = model.num_params();
+        let iters = args.iters.unwrap_or(30);
+        ensure!(iters >= 1, "--iters must be at least 1");
+        let frame = Tensor::<4>::random([1, 3, h, w], Distribution::Uniform(0.0, 1.0), &device);
+        let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-2.0, 2.0), &device);
+        let mut state = State::new();
+        let mut times = Vec::with_capacity(iters);
+        for i in 0..args.warmup + iters {
+            let start = Instant::now();
+            let out = model.step(&mut state, frame.clone(), flow.clone())?;
+            // Reading the outputs back (class ids, depth, pose) is part of a step.
+            let plain = out.to_plain();
+            let ms = start.elapsed().as_secs_f64() * 1e3;
+            std::hint::black_box(plain);
+            if i >= args.warmup {
+                times.push(ms);
+            }
+        }
+        let ms = median(times.clone());
+        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!(
+            "step: median {ms:.1} ms, min {min:.1} ms over {iters} (after {} warm-up)",
+            args.warmup
+        );
+        println!(
+            "{}",
+            serde_json::json!({
+                "ms_per_frame": ms,
+                "fps": 1000.0 / ms,
+                "params": params,
+                "peak_rss_mb": peak_rss_mb(),
+                "backend": backend_name(),
+                "height": h,
+                "width": w,
+                "iters": iters,
+                "min_ms": min,
+            })
+        );
+    } else {
+        let ad = device.autodiff();
+        let mut model = config.init(&ad).context("building the network")?;
+        let params = model.num_params();
+        let iters = args.iters.unwrap_or(5);
+        ensure!(iters >= 1, "--iters must be at least 1");
+        let t = args.clip;
+        let frames = Tensor::<5>::random([1, t, 3, h, w], Distribution::Uniform(0.0, 1.0), &ad);
+        let flows = Tensor::<5>::random([1, t, 2, h, w], Distribution::Uniform(-2.0, 2.0), &ad);
+        let targets = Targets {
+            segmentation: Tensor::<4>::random(
+                [1, t, h, w],
+                Distribution::Uniform(0.0, classes as f64),
+                &ad,
+            )
+            .int(),
+            depth: Tensor::random([1, t, 1, h, w], Distribution::Uniform(1.0, 100.0), &ad),
+            pose: Tensor::random([1, t, 6], Distribution::Uniform(-0.1, 0.1), &ad),
+        };
+        let loss_config = LossConfig::new();
+        let mut optimizer = AdamConfig::new().init();
+        let warmup = args.warmup.min(1);
+        let mut times = Vec::with_capacity(iters);
+        for i in 0..warmup + iters {
+            let start = Instant::now();
+            let out = model.forward_sequence(frames.clone(), flows.clone())?;
+            let losses = loss_config.compute(&out, &targets)?;
+            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+            model = optimizer.step(3e-4, model, grads);
+            let total = losses.values().total;
+            let ms = start.elapsed().as_secs_f64() * 1e3;
+            println!("train step {i}: {ms:.0} ms (loss {total:.3})");
+            if i >= warmup {
+                times.push(ms);
+            }
+        }
+        let ms = median(times);
+        println!(
+            "{}",
+            serde_json::json!({
+                "ms_per_train_step": ms,
+                "clip_frames": t,
+                "params": params,
+                "peak_rss_mb": peak_rss_mb(),
+                "backend": backend_name(),
+                "height": h,
+                "width": w,
+                "iters": iters,
+            })
+        );
+    }
+    Ok(())
+}

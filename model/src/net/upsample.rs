@@ -1,0 +1,86 @@
+//! The x2 upsampling step shared by both decoders: bilinear interpolation (half-pixel centres,
+//! PyTorch's `align_corners=False`) or a learned 2x2 transposed convolution, by config.
+
+use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
+use burn::prelude::*;
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+
+/// How a decoder doubles its resolution.
+#[derive(Config, Debug, PartialEq, Eq, Copy)]
+pub enum UpsampleMode {
+    /// Bilinear interpolation, align_corners false (as PyTorch's default).
+    Bilinear,
+    /// ConvTranspose2d with kernel 2, stride 2, keeping the channel count.
+    TransposedConv,
+}
+
+/// Doubles height and width of `[N,C,h,w]`.
+#[derive(Module, Debug)]
+pub struct Upsample2x {
+    /// Present in transposed-conv mode, absent for bilinear.
+    transposed: Option<ConvTranspose2d>,
+}
+
+impl Upsample2x {
+    /// An upsampler for `channels` channels in `mode`.
+    pub fn new(mode: UpsampleMode, channels: usize, device: &Device) -> Self {
+        let transposed = match mode {
+            UpsampleMode::Bilinear => None,
+            UpsampleMode::TransposedConv => Some(
+                ConvTranspose2dConfig::new([channels, channels], [2, 2])
+                    .with_stride([2, 2])
+                    .init(device),
+            ),
+        };
+        Self { transposed }
+    }
+
+    /// `[N,C,h,w]` -> `[N,C,2h,2w]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        match &self.transposed {
+            Some(conv) => conv.forward(x),
+            None => {
+                let [_, _, h, w] = x.dims();
+                resize_bilinear(x, [2 * h, 2 * w])
+            }
+        }
+    }
+}
+
+/// Bilinear resize of `[N,C,h,w]` to `size` with half-pixel centres (PyTorch
+/// `align_corners=False`; burn's own default is align_corners true).
+pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
+    let mut options = InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(false);
+    options.output_size = Some(size);
+    interpolate(x, options)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_modes_double_the_size() {
+        let device = crate::backend::default_device();
+        for mode in [UpsampleMode::Bilinear, UpsampleMode::TransposedConv] {
+            let up = Upsample2x::new(mode, 3, &device);
+            let y = up.forward(Tensor::zeros([1, 3, 4, 5], &device));
+            assert_eq!(y.dims(), [1, 3, 8, 10], "{mode:?}");
+        }
+    }
+
+    #[test]
+    fn bilinear_uses_half_pixel_centres() {
+        // PyTorch: F.interpolate([[0, 1]], size=4, mode='bilinear', align_corners=False)
+        // gives [0, 0.25, 0.75, 1] along the width.
+        let device = crate::backend::default_device();
+        let x = Tensor::<4>::from_floats([[[[0.0, 1.0]]]], &device);
+        let y = resize_bilinear(x, [1, 4]);
+        let (v, _) = crate::backend::tensor_to_vec(y);
+        let expected = [0.0, 0.25, 0.75, 1.0];
+        for (a, b) in v.iter().zip(expected) {
+            assert!((a - b).abs() < 1e-6, "{v:?}");
+        }
+    }
+}
