@@ -130,9 +130,9 @@ mod tests {
 
     #[test]
     fn colours_are_distinct() {
-        for a in 0..NUM_CLASSES {
-            for b in a + 1..NUM_CLASSES {
-                assert_ne!(CLASSES[a].color, CLASSES[b].color, "{a} vs {b}");
+        for (a, ca) in CLASSES.iter().enumerate() {
+            for cb in &CLASSES[a + 1..] {
+                assert_ne!(ca.color, cb.color, "{} vs {}", ca.name, cb.name);
             }
         }
     }

@@ -232,7 +232,7 @@ impl<'a> Machine<'a> {
     }
 
     fn set_items(&mut self, target: &Obj, items: Vec<Obj>) -> Result<(), PickleError> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err(self.malformed("SETITEMS with an odd number of items"));
         }
         let Obj::Dict(d) = target else {
@@ -1036,11 +1036,11 @@ fn write_array(a: &NdArray, out: &mut Vec<u8>) {
     out.push(b'(');
     out.extend_from_slice(&[b'K', 3]);
     write_str("<", out);
-    out.extend_from_slice(&[b'N', b'N', b'N']);
+    out.extend_from_slice(b"NNN");
     write_int(-1, out);
     write_int(-1, out);
     write_int(0, out);
-    out.extend_from_slice(&[b't', b'b']);
+    out.extend_from_slice(b"tb");
     out.push(0x89);
     let raw: Vec<u8> = if f32_data {
         a.data
@@ -1051,7 +1051,7 @@ fn write_array(a: &NdArray, out: &mut Vec<u8>) {
         a.data.iter().flat_map(|&v| v.to_le_bytes()).collect()
     };
     write_bytes(&raw, out);
-    out.extend_from_slice(&[b't', b'b']);
+    out.extend_from_slice(b"tb");
 }
 
 fn write_int(v: i64, out: &mut Vec<u8>) {

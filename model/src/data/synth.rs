@@ -1052,7 +1052,10 @@ struct CamTri {
     index: u32,
 }
 
-fn clip_near(t: &CamTri) -> Vec<([Vector3<f64>; 3], [[f32; 2]; 3])> {
+/// A clipped triangle: camera-frame vertices and their attributes.
+type ClippedTri = ([Vector3<f64>; 3], [[f32; 2]; 3]);
+
+fn clip_near(t: &CamTri) -> Vec<ClippedTri> {
     let inside: Vec<bool> = t.p.iter().map(|p| p.x >= NEAR).collect();
     let n_in = inside.iter().filter(|&&b| b).count();
     if n_in == 3 {
