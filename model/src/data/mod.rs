@@ -31,17 +31,32 @@ pub enum DataError {
     #[error("{path}: missing ({what})")]
     Missing { path: PathBuf, what: String },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: cannot decode image (truncated or corrupt PNG?): {source}")]
-    Image { path: PathBuf, source: image::ImageError },
+    Image {
+        path: PathBuf,
+        source: image::ImageError,
+    },
     #[error("{path}: wrong size: {found_w}x{found_h}, expected {expected_w}x{expected_h}")]
-    Size { path: PathBuf, expected_w: usize, expected_h: usize, found_w: usize, found_h: usize },
+    Size {
+        path: PathBuf,
+        expected_w: usize,
+        expected_h: usize,
+        found_w: usize,
+        found_h: usize,
+    },
     #[error("{path}: {what}")]
     Format { path: PathBuf, what: String },
     #[error("{path}: unexpected array shape: {what}")]
     Shape { path: PathBuf, what: String },
     #[error("{path}: unreadable pickle: {source}")]
-    Pickle { path: PathBuf, source: pickle::PickleError },
+    Pickle {
+        path: PathBuf,
+        source: pickle::PickleError,
+    },
     #[error("{path}: {what}")]
     Meta { path: PathBuf, what: String },
     #[error("{path}: {what}")]
@@ -52,9 +67,15 @@ impl DataError {
     /// An I/O error on `path`; a file that does not exist becomes [`DataError::Missing`].
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         if source.kind() == std::io::ErrorKind::NotFound {
-            DataError::Missing { path: path.to_path_buf(), what: "no such file".into() }
+            DataError::Missing {
+                path: path.to_path_buf(),
+                what: "no such file".into(),
+            }
         } else {
-            DataError::Io { path: path.to_path_buf(), source }
+            DataError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
         }
     }
 
@@ -87,7 +108,11 @@ pub struct FlowField {
 impl FlowField {
     /// All-zero flow (frame 0 without a flow file).
     pub fn zeros(height: usize, width: usize) -> Self {
-        FlowField { width, height, data: vec![0.0; 2 * width * height] }
+        FlowField {
+            width,
+            height,
+            data: vec![0.0; 2 * width * height],
+        }
     }
     /// Horizontal flow at (row, col).
     pub fn u(&self, row: usize, col: usize) -> f32 {
