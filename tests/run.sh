@@ -15,12 +15,14 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 python3 -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 
 cargo fetch --locked
-cargo test --workspace --locked --no-run "$@"
+# Rerun logging is opt-in for users (heavy to build) but always tested.
+FEATURES="${SCENEFILTER_TEST_FEATURES:-scenefilter-node/rerun}"
+cargo test --workspace --locked --features "$FEATURES" --no-run "$@"
 
 if [ "$(id -u)" = 0 ] && command -v unshare >/dev/null; then
     exec unshare -n bash -c 'ip link set lo up && exec "$@"' _ \
-        env SCENEFILTER_PRIVATE_NETNS=1 cargo test --workspace --locked --offline "$@"
+        env SCENEFILTER_PRIVATE_NETNS=1 cargo test --workspace --locked --offline --features "$FEATURES" "$@"
 else
     # Tests that speak DDS re-run themselves under `unshare -n` and fail clearly without it.
-    exec cargo test --workspace --locked --offline "$@"
+    exec cargo test --workspace --locked --offline --features "$FEATURES" "$@"
 fi
