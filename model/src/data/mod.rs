@@ -12,6 +12,29 @@
 //!
 //! Everything here is plain Rust data (`Vec<f32>` with explicit shapes, `image` buffers,
 //! nalgebra matrices); the trainer turns it into tensors.
+//!
+//! ```no_run
+//! use std::{path::Path, sync::Arc};
+//! use scenefilter_model::data::{carla, loader};
+//!
+//! # fn main() -> Result<(), scenefilter_model::data::DataError> {
+//! let root = Path::new("/data/carla");
+//! // Whole sequences at native resolution (the bag converter).
+//! for s in carla::list_sequences(root, &[1, 3], &[])? {
+//!     let seq = carla::read_sequence(&s.dir, Some(0..6))?;
+//!     let odom = carla::odom_poses(&seq.extrinsics, carla::ExtrinsicsConvention::CameraToWorld);
+//!     let _ = (seq.frames[0].rgb.dimensions(), seq.intrinsics.fx, odom[0]);
+//! }
+//! // Resized 6-frame clips of a split, decoded ahead on 2 threads (the trainer).
+//! let clips = carla::ClipDataset::for_split(root, carla::Split::Train, carla::ClipConfig::default())?;
+//! let order = loader::shuffled_order(clips.len(), 0, 0);
+//! for clip in loader::ClipLoader::new(Arc::new(clips), order, loader::LoaderConfig::default()) {
+//!     let clip = clip?; // clip.images: [6,3,256,512], clip.flows: [6,2,256,512], ...
+//!     let _ = clip.relative_motion_6dof();
+//! }
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod carla;
 pub mod corrupt;
