@@ -651,11 +651,12 @@ pub fn odom_poses(
     let world: Vec<Isometry3<f64>> = extrinsics
         .iter()
         .map(|m| {
-            let c2w = match convention {
-                ExtrinsicsConvention::CameraToWorld => *m,
-                ExtrinsicsConvention::WorldToCamera => m.try_inverse().unwrap_or(*m),
-            };
-            isometry_from_matrix(&carla_to_rep103(&c2w))
+            let pose = isometry_from_matrix(&carla_to_rep103(m));
+            match convention {
+                ExtrinsicsConvention::CameraToWorld => pose,
+                // The conjugation commutes with inversion; a rigid inverse never fails.
+                ExtrinsicsConvention::WorldToCamera => pose.inverse(),
+            }
         })
         .collect();
     let Some(first) = world.first() else {

@@ -1720,11 +1720,24 @@ pub fn contact_sheet(seq: &carla::Sequence, max_frames: usize, tile_width: usize
         (rows * th + (rows.saturating_sub(1)) * gap) as u32,
         Rgb([255, 255, 255]),
     );
-    let max_flow = seq
+    // Colour scale: the 98th percentile of flow magnitudes, so a few huge vectors near the
+    // camera do not wash out the rest.
+    let mut mags: Vec<f32> = seq
         .frames
         .iter()
-        .flat_map(|f| f.flow.data.iter())
-        .fold(1.0f32, |a, v| a.max(v.abs()));
+        .flat_map(|f| {
+            let n = f.flow.width * f.flow.height;
+            (0..n)
+                .step_by(7)
+                .map(move |i| f.flow.data[i].hypot(f.flow.data[n + i]))
+        })
+        .collect();
+    mags.sort_by(f32::total_cmp);
+    let max_flow = mags
+        .get(mags.len() * 98 / 100)
+        .copied()
+        .unwrap_or(1.0)
+        .max(1.0);
     for (r, f) in seq.frames.iter().take(rows).enumerate() {
         for y in 0..th {
             for x in 0..tw {
