@@ -10,7 +10,9 @@ use scenefilter_model::backend::{
     default_device, int_tensor_from_vec, tensor_from_vec, tensor_to_vec,
 };
 use scenefilter_model::loss::{LossConfig, Targets};
-use scenefilter_model::net::{SceneFilter, SceneFilterConfig, State, UpsampleMode};
+use scenefilter_model::net::{
+    FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State, UpsampleMode,
+};
 use scenefilter_model::weights;
 
 fn random_clip(b: usize, t: usize, h: usize, w: usize, device: &Device) -> (Tensor<5>, Tensor<5>) {
@@ -324,4 +326,69 @@ fn plain_buffers_of_the_wrong_length_are_refused() {
     let ok = int_tensor_from_vec("ids", vec![1, 2, 3, 4], [1, 2, 2], &device).unwrap();
     let ok: Tensor<3, Int> = ok;
     assert_eq!(ok.dims(), [1, 2, 2]);
+}
+
+#[test]
+fn the_fast_cpu_path_gives_the_outputs_of_the_burn_step() {
+    let device = default_device();
+    let configs = [
+        SceneFilterConfig::tiny(5),
+        SceneFilterConfig::tiny(5).with_upsample(UpsampleMode::TransposedConv),
+        SceneFilterConfig::tiny(5).with_pretrain(true),
+        SceneFilterConfig::seed(),
+    ];
+    for config in configs {
+        let model = with_trained_statistics(config.init(&device).unwrap(), &device);
+        let fast = FastSceneFilter::from_model(&model);
+        let (h, w) = (32, 64);
+        let mut state = State::new();
+        let mut fast_state = FastState::new();
+        for t in 0..3 {
+            let frame = Tensor::<4>::random([1, 3, h, w], Distribution::Uniform(0.0, 1.0), &device);
+            let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-3.0, 3.0), &device);
+            let reference = model.step(&mut state, frame.clone(), flow.clone()).unwrap();
+            let out = fast
+                .step(
+                    &mut fast_state,
+                    &tensor_to_vec(frame).0,
+                    &tensor_to_vec(flow).0,
+                    h,
+                    w,
+                )
+                .unwrap();
+            let compare = |name: &str, a: &[f32], b: Tensor<4>| {
+                let (b, _) = tensor_to_vec(b);
+                let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+                let diff = a
+                    .iter()
+                    .zip(&b)
+                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    diff <= 1e-4 * scale,
+                    "{config} t={t} {name}: {diff} (scale {scale})"
+                );
+            };
+            compare("logits", &out.logits, reference.segmentation.clone());
+            compare("depth", &out.depth_m, reference.depth.clone());
+            let (pose, _) = tensor_to_vec(reference.pose.clone());
+            for (a, b) in out.pose.iter().zip(&pose) {
+                assert!(
+                    (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+                    "{config} t={t} pose {a} vs {b}"
+                );
+            }
+            let plain = reference.to_plain();
+            let agree = plain
+                .class_ids
+                .iter()
+                .zip(&out.class_ids)
+                .filter(|(a, b)| a == b)
+                .count();
+            assert!(
+                agree as f64 >= 0.999 * plain.class_ids.len() as f64,
+                "class ids differ"
+            );
+        }
+        assert_eq!(fast_state.frames_seen(), 3);
+    }
 }

@@ -16,7 +16,7 @@ use burn::tensor::Distribution;
 use clap::Parser;
 use scenefilter_model::backend::{backend_name, default_device};
 use scenefilter_model::loss::{LossConfig, Targets};
-use scenefilter_model::net::{SceneFilterConfig, State, UpsampleMode};
+use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilterConfig, State, UpsampleMode};
 
 #[derive(Parser, Debug)]
 #[command(about = "Time a streaming step (or a training step) of the scenefilter network")]
@@ -45,6 +45,9 @@ struct Args {
     /// Pretrain mode (recurrent filters bypassed).
     #[arg(long)]
     pretrain: bool,
+    /// Time only the burn step (skip the fast CPU path).
+    #[arg(long)]
+    burn_only: bool,
 }
 
 fn peak_rss_mb() -> f64 {
@@ -108,12 +111,35 @@ fn main() -> Result<()> {
                 times.push(ms);
             }
         }
-        let ms = median(times.clone());
-        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        let burn_ms = median(times.clone());
+        let burn_min = times.iter().cloned().fold(f64::INFINITY, f64::min);
         println!(
-            "step: median {ms:.1} ms, min {min:.1} ms over {iters} (after {} warm-up)",
+            "burn step: median {burn_ms:.1} ms, min {burn_min:.1} ms over {iters} (after {} warm-up)",
             args.warmup
         );
+        // The fast CPU path (net::fast) on the same weights and inputs, interleaved warm-up.
+        let (ms, min, path) = if args.burn_only {
+            (burn_ms, burn_min, "burn")
+        } else {
+            let fast = FastSceneFilter::from_model(&model);
+            let frame_v = scenefilter_model::backend::tensor_to_vec(frame.clone()).0;
+            let flow_v = scenefilter_model::backend::tensor_to_vec(flow.clone()).0;
+            let mut fast_state = FastState::new();
+            let mut fast_times = Vec::with_capacity(iters);
+            for i in 0..args.warmup + iters {
+                let start = Instant::now();
+                let out = fast.step(&mut fast_state, &frame_v, &flow_v, h, w)?;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                std::hint::black_box(out);
+                if i >= args.warmup {
+                    fast_times.push(ms);
+                }
+            }
+            let ms = median(fast_times.clone());
+            let min = fast_times.iter().cloned().fold(f64::INFINITY, f64::min);
+            println!("fast step: median {ms:.1} ms, min {min:.1} ms over {iters}");
+            (ms, min, "fast")
+        };
         println!(
             "{}",
             serde_json::json!({
@@ -122,6 +148,8 @@ fn main() -> Result<()> {
                 "params": params,
                 "peak_rss_mb": peak_rss_mb(),
                 "backend": backend_name(),
+                "path": path,
+                "burn_ms_per_frame": burn_ms,
                 "height": h,
                 "width": w,
                 "iters": iters,

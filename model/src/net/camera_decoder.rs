@@ -19,8 +19,8 @@ pub struct CameraDecoderConfig {
 /// Linear, ReLU, Linear -> `[.., 6]`.
 #[derive(Module, Debug)]
 pub struct CameraDecoder {
-    hidden: Linear,
-    out: Linear,
+    pub(crate) hidden: Linear,
+    pub(crate) out: Linear,
 }
 
 impl CameraDecoderConfig {

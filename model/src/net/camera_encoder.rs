@@ -31,9 +31,9 @@ impl CameraEncoderConfig {
 /// Motion features -> a vector per frame for the ego-motion LSTM.
 #[derive(Module, Debug)]
 pub struct CameraEncoder {
-    convs: Vec<Conv2d>,
-    pool: MaxPool2d,
-    adaptive: AdaptiveAvgPool2d,
+    pub(crate) convs: Vec<Conv2d>,
+    pub(crate) pool: MaxPool2d,
+    pub(crate) adaptive: AdaptiveAvgPool2d,
 }
 
 impl CameraEncoderConfig {

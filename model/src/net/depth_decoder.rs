@@ -35,15 +35,15 @@ pub struct DepthDecoderConfig {
 /// One decoder stage.
 #[derive(Module, Debug)]
 pub struct DepthStage {
-    up: Upsample2x,
-    conv: Conv2d,
+    pub(crate) up: Upsample2x,
+    pub(crate) conv: Conv2d,
 }
 
 /// Upsampling decoder to metric depth.
 #[derive(Module, Debug)]
 pub struct DepthDecoder {
-    stages: Vec<DepthStage>,
-    head: Conv2d,
+    pub(crate) stages: Vec<DepthStage>,
+    pub(crate) head: Conv2d,
 }
 
 impl DepthDecoderConfig {

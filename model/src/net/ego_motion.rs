@@ -21,8 +21,8 @@ pub struct EgoMotionConfig {
 /// LSTM + linear.
 #[derive(Module, Debug)]
 pub struct EgoMotion {
-    lstm: Lstm,
-    linear: Linear,
+    pub(crate) lstm: Lstm,
+    pub(crate) linear: Linear,
 }
 
 impl EgoMotionConfig {

@@ -21,8 +21,8 @@ pub struct EncoderConfig {
 /// Conv + ReLU + MaxPool blocks.
 #[derive(Module, Debug)]
 pub struct Encoder {
-    convs: Vec<Conv2d>,
-    pool: MaxPool2d,
+    pub(crate) convs: Vec<Conv2d>,
+    pub(crate) pool: MaxPool2d,
 }
 
 impl EncoderConfig {

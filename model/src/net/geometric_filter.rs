@@ -52,8 +52,8 @@ impl ConvLstmState {
 /// ConvLSTM cell with one gate convolution.
 #[derive(Module, Debug)]
 pub struct ConvLstmCell {
-    gates: Conv2d,
-    hidden_channels: usize,
+    pub(crate) gates: Conv2d,
+    pub(crate) hidden_channels: usize,
 }
 
 impl ConvLstmConfig {

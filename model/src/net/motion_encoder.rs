@@ -22,7 +22,7 @@ pub struct MotionEncoderConfig {
 /// Flow + features -> motion features.
 #[derive(Module, Debug)]
 pub struct MotionEncoder {
-    conv: Conv2d,
+    pub(crate) conv: Conv2d,
 }
 
 impl MotionEncoderConfig {

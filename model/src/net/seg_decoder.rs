@@ -28,16 +28,16 @@ pub struct SegDecoderConfig {
 /// One decoder stage.
 #[derive(Module, Debug)]
 pub struct SegStage {
-    up: Upsample2x,
-    conv: Conv2d,
-    norm: BatchNorm,
+    pub(crate) up: Upsample2x,
+    pub(crate) conv: Conv2d,
+    pub(crate) norm: BatchNorm,
 }
 
 /// Upsampling decoder to class logits.
 #[derive(Module, Debug)]
 pub struct SegDecoder {
-    stages: Vec<SegStage>,
-    classifier: Conv2d,
+    pub(crate) stages: Vec<SegStage>,
+    pub(crate) classifier: Conv2d,
 }
 
 impl SegDecoderConfig {

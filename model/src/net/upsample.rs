@@ -19,7 +19,7 @@ pub enum UpsampleMode {
 #[derive(Module, Debug)]
 pub struct Upsample2x {
     /// Present in transposed-conv mode, absent for bilinear.
-    transposed: Option<ConvTranspose2d>,
+    pub(crate) transposed: Option<ConvTranspose2d>,
 }
 
 impl Upsample2x {
