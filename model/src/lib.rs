@@ -9,3 +9,5 @@ pub mod metrics;
 pub mod net;
 pub mod pose;
 pub mod weights;
+pub mod eval;
+pub mod train;
