@@ -22,7 +22,9 @@ SF_PIDS=()
 sf_build() {
     local args=()
     for b in "$@"; do args+=(--bin "$b"); done
-    (cd "$SF_ROOT" && cargo build --profile "$SF_PROFILE" ${SF_FEATURES:+--features "$SF_FEATURES"} "${args[@]}")
+    # Inside a private namespace only loopback is reachable: build from what is fetched.
+    (cd "$SF_ROOT" && cargo build ${SCENEFILTER_PRIVATE_NETNS:+--offline} --profile "$SF_PROFILE" \
+        ${SF_FEATURES:+--features "$SF_FEATURES"} "${args[@]}")
 }
 
 # sf_spawn CMD... : starts CMD in the background and remembers it for sf_cleanup.

@@ -103,6 +103,28 @@ pub struct FrameLog {
     pub scalars: Vec<(String, f64)>,
 }
 
+impl FrameLog {
+    /// The log of a frame the pipeline processed: its segmentation, depth and pose, the
+    /// step time as `metrics/step_ms`; `rgb` is the camera frame it came from, if kept.
+    pub fn from_output(out: &crate::pipeline::FrameOutput, frame_index: u64, rgb: Option<&image::RgbImage>) -> Self {
+        let plane_u8 = |img: &image::GrayImage| Plane { width: img.width(), height: img.height(), data: img.as_raw().clone() };
+        FrameLog {
+            frame_index,
+            stamp_ns: out.stamp_ns,
+            rgb: rgb.map(|img| Plane { width: img.width(), height: img.height(), data: img.as_raw().clone() }),
+            segmentation: out.class_ids.as_ref().map(plane_u8),
+            depth_m: out
+                .depth
+                .as_ref()
+                .map(|d| Plane { width: d.width(), height: d.height(), data: d.as_raw().clone() }),
+            camera: None,
+            pose: Some(out.pose),
+            ground_truth_pose: None,
+            scalars: vec![("step_ms".into(), out.step_time.as_secs_f64() * 1e3)],
+        }
+    }
+}
+
 /// What the logging thread did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct VizStats {

@@ -61,7 +61,7 @@ fn now_ns() -> u64 {
 
 /// Subscribes to `name` as `M` and forwards every sample, re-serialised (byte-identical to
 /// what was sent: the CDR encoder is the same one RustDDS uses).
-fn subscribe<M: RosMessage + Send + 'static>(
+fn subscribe<M: RosMessage + Send + Sync + 'static>(
     node: &mut ros2_client::Node,
     name: &str,
     qos: &QosProfile,
