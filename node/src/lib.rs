@@ -1,1 +1,19 @@
+//! scenefilter-node: the ROS 2 side of scenefilter: the shared ROS context set-up, bag
+//! replay over DDS, and the bag tools the binaries in `src/bin/` are built from.
 
+pub mod bag_tools;
+pub mod raw_cdr;
+pub mod replay;
+pub mod ros_context;
+pub mod viz;
+
+// The perception node (issue 7).
+pub mod diagnostics;
+pub mod outputs;
+pub mod params;
+pub mod pipeline;
+pub mod slot;
+pub mod sync;
+pub mod live;
+pub mod offline;
+pub mod summary;

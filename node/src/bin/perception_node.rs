@@ -1,0 +1,56 @@
+//! `perception_node`: the scenefilter ROS 2 node (camera + flow in; segmentation, depth,
+//! pose, odometry, tf and diagnostics out), or with `--bag IN --out OUT` the same pipeline
+//! offline over a bag. `--help` lists every parameter.
+
+use anyhow::Context as _;
+use scenefilter_node::params::CommandLine;
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("perception_node: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let cl = CommandLine::parse(std::env::args().skip(1))?;
+    if cl.help {
+        print!("{}", CommandLine::help_text());
+        return Ok(());
+    }
+    let params = cl.node_params()?;
+    if params.threads > 0 {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(params.threads)
+            .build_global()
+            .context("setting the compute thread count")?;
+    }
+    if let Some(bag) = cl.bag.clone() {
+        let out = cl
+            .out
+            .clone()
+            .context("--bag needs --out OUT (the output bag directory)")?;
+        let summary = scenefilter_node::offline::run(&cl, &params, &bag, &out)?;
+        println!("{}", summary.to_text());
+        return Ok(());
+    }
+    if cl.out.is_some() {
+        anyhow::bail!("--out is only for offline mode (--bag IN --out OUT)");
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(scenefilter_node::live::run(cl, params))
+}

@@ -1,0 +1,640 @@
+//! The per-stream perception pipeline, shared by the live node and offline mode: checks
+//! and decodes a camera frame and its flow, decides whether the recurrent state must
+//! reset, resizes both to the model's input (bilinear RGB; bilinear flow with u, v scaled
+//! to the new size), runs the network's streaming `step`, composes the trajectory and
+//! returns the outputs at the model's or the input's resolution.
+//!
+//! Nothing here panics on input: a bad camera frame is a typed [`Reject`]; a bad flow
+//! image is repaired (non-finite values set to zero, another resolution of the same
+//! aspect resized) or treated as missing (wrong encoding, other aspect, too many
+//! non-finite values), and every case is counted by cause in [`PipelineCounters`].
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use scenefilter_model::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
+use scenefilter_model::data::{resize, DepthMap, FlowField};
+use scenefilter_model::error::ModelError;
+use scenefilter_model::net::{SceneFilter, SceneFilterConfig, State};
+use scenefilter_model::pose::isometry_from_motion;
+use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
+use scenefilter_msgs::sensor_msgs::Image;
+use scenefilter_msgs::std_msgs::Header;
+
+use crate::params::{MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource};
+
+/// Camera encodings the node accepts.
+pub const CAMERA_ENCODINGS: [&str; 4] = ["rgb8", "bgr8", "rgba8", "bgra8"];
+
+/// Flow whose aspect ratio differs from the camera's by more than this is not used.
+pub const FLOW_ASPECT_TOLERANCE: f64 = 0.02;
+
+/// Why a frame produced no output.
+#[derive(Debug, thiserror::Error)]
+pub enum Reject {
+    #[error("camera image: encoding `{0}` is not rgb8, bgr8, rgba8 or bgra8")]
+    CameraEncoding(String),
+    #[error("camera image: {0}")]
+    CameraImage(ImageError),
+    #[error("camera image: {width}x{height} exceeds max_input_pixels {max}")]
+    CameraTooLarge { width: u32, height: u32, max: u64 },
+    #[error("camera image: stamp {stamp_ns} ns is not valid")]
+    BadStamp { stamp_ns: i64 },
+    #[error("camera image: stamp {stamp_ns} ns repeats the previous frame's")]
+    DuplicateStamp { stamp_ns: i64 },
+    #[error("camera image: stamp {stamp_ns} ns is {behind_s:.3} s before the previous frame's (out of order)")]
+    OutOfOrder { stamp_ns: i64, behind_s: f64 },
+    #[error("flow image unusable and missing_flow is skip: {0}")]
+    FlowSkipped(&'static str),
+    #[error("model: {0}")]
+    Model(ModelError),
+}
+
+impl Reject {
+    /// Short name of the cause, used as the diagnostics key.
+    pub fn cause(&self) -> &'static str {
+        match self {
+            Reject::CameraEncoding(_) => "camera_encoding",
+            Reject::CameraImage(ImageError::UnknownEncoding(_)) => "camera_encoding",
+            Reject::CameraImage(ImageError::Empty { .. }) => "camera_empty",
+            Reject::CameraImage(ImageError::TooLarge { .. }) => "camera_too_large",
+            Reject::CameraImage(ImageError::DataLength { .. }) => "camera_data_length",
+            Reject::CameraImage(ImageError::StepTooSmall { .. }) => "camera_step",
+            Reject::CameraImage(_) => "camera_invalid",
+            Reject::CameraTooLarge { .. } => "camera_too_large",
+            Reject::BadStamp { .. } => "bad_stamp",
+            Reject::DuplicateStamp { .. } => "duplicate_stamp",
+            Reject::OutOfOrder { .. } => "out_of_order",
+            Reject::FlowSkipped(_) => "flow_unusable_skipped",
+            Reject::Model(_) => "model_error",
+        }
+    }
+}
+
+/// Why the recurrent state was reset before a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetCause {
+    /// The stamp went back further than `reorder_window` (a looping bag).
+    StampBackwards,
+    /// More than `reset_gap` since the previous frame.
+    Gap,
+    /// The camera resolution changed.
+    SizeChange,
+    /// Asked for on the reset topic.
+    Requested,
+}
+
+impl ResetCause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ResetCause::StampBackwards => "stamp_backwards",
+            ResetCause::Gap => "gap",
+            ResetCause::SizeChange => "size_change",
+            ResetCause::Requested => "requested",
+        }
+    }
+}
+
+/// What a frame's flow was in the end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlowUse {
+    /// The flow message, as received or repaired.
+    Given,
+    /// Zero flow: none paired, or it was unusable (the cause is counted).
+    Zero,
+}
+
+/// Which image outputs to build (nobody listening: skip the work).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wants {
+    pub class_ids: bool,
+    pub depth: bool,
+}
+
+impl Wants {
+    pub const ALL: Wants = Wants {
+        class_ids: true,
+        depth: true,
+    };
+}
+
+/// Everything a processed frame yields.
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    /// The input's stamp; frame id `image_frame` or the input's.
+    pub header: Header,
+    pub stamp_ns: i64,
+    /// Camera resolution (width, height).
+    pub input_size: (u32, u32),
+    /// Set on the first frame after a reset.
+    pub reset: Option<ResetCause>,
+    pub flow: FlowUse,
+    pub class_ids: Option<GrayImage>,
+    pub depth: Option<Float1Image>,
+    /// Camera pose in the odom frame.
+    pub pose: Isometry3<f64>,
+    /// Motion since the previous frame (identity on a stream's first frame).
+    pub relative: Isometry3<f64>,
+    /// Seconds since the previous frame (0 on a stream's first frame).
+    pub dt: f64,
+    /// Frames since the last reset, this one included.
+    pub frame_in_stream: u64,
+    /// Time in the network's step (with the read-back of its outputs).
+    pub step_time: Duration,
+    /// Decode, resize and output building.
+    pub other_time: Duration,
+}
+
+/// Counts by cause.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PipelineCounters {
+    pub processed: u64,
+    pub rejected: BTreeMap<&'static str, u64>,
+    pub repaired: BTreeMap<&'static str, u64>,
+    pub resets: BTreeMap<&'static str, u64>,
+}
+
+impl PipelineCounters {
+    fn bump(map: &mut BTreeMap<&'static str, u64>, key: &'static str) {
+        *map.entry(key).or_insert(0) += 1;
+    }
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected.values().sum()
+    }
+    pub fn resets_total(&self) -> u64 {
+        self.resets.values().sum()
+    }
+}
+
+/// Settings of the pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineConfig {
+    pub input_width: usize,
+    pub input_height: usize,
+    pub output_size: OutputSize,
+    pub max_input_pixels: u64,
+    /// Output image frame id; empty: the input's.
+    pub image_frame: String,
+    pub runtime: RuntimeParams,
+}
+
+impl PipelineConfig {
+    pub fn from_params(p: &NodeParams) -> Self {
+        PipelineConfig {
+            input_width: p.input_width,
+            input_height: p.input_height,
+            output_size: p.output_size,
+            max_input_pixels: p.max_input_pixels,
+            image_frame: p.image_frame.clone(),
+            runtime: p.runtime.clone(),
+        }
+    }
+}
+
+/// Why the network could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelSetupError {
+    #[error(
+        "weights file {0} not found: pass `--weights FILE` (or -p weights:=FILE, or set \
+         SCENEFILTER_WEIGHTS), or `--random-weights` to run an untrained network"
+    )]
+    WeightsMissing(std::path::PathBuf),
+    #[error("weights {path}: {source}")]
+    Load {
+        path: std::path::PathBuf,
+        source: ModelError,
+    },
+    #[error("random network: {0}")]
+    Init(ModelError),
+    #[error("parameter `backend`: `{requested}` is not available; this build has `{compiled}`")]
+    Backend {
+        requested: String,
+        compiled: &'static str,
+    },
+    #[error(
+        "parameters `input_width`/`input_height`: {width}x{height} must be multiples of the \
+         network's downsampling {factor}"
+    )]
+    InputSize {
+        width: usize,
+        height: usize,
+        factor: usize,
+    },
+}
+
+/// Builds the network the parameters name, on the default device.
+pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), ModelSetupError> {
+    let compiled = scenefilter_model::backend::backend_name();
+    if p.backend != "default" && p.backend != compiled {
+        return Err(ModelSetupError::Backend {
+            requested: p.backend.clone(),
+            compiled,
+        });
+    }
+    let device = scenefilter_model::backend::default_device();
+    let (model, config) = match &p.weights {
+        WeightsSource::Random(which) => {
+            let config = if which == "seed" {
+                SceneFilterConfig::seed()
+            } else {
+                SceneFilterConfig::tiny(scenefilter_model::data::palette::NUM_CLASSES)
+            };
+            let model = config.init(&device).map_err(ModelSetupError::Init)?;
+            (model, config)
+        }
+        WeightsSource::File(path) => {
+            if !path.exists() {
+                return Err(ModelSetupError::WeightsMissing(path.clone()));
+            }
+            scenefilter_model::weights::load(path, &device).map_err(|source| {
+                ModelSetupError::Load {
+                    path: path.clone(),
+                    source,
+                }
+            })?
+        }
+    };
+    let factor = config.downsampling();
+    if p.input_width % factor != 0 || p.input_height % factor != 0 {
+        return Err(ModelSetupError::InputSize {
+            width: p.input_width,
+            height: p.input_height,
+            factor,
+        });
+    }
+    Ok((model, config))
+}
+
+/// Warnings once per cause, then at most once per interval with the count in between.
+#[derive(Debug)]
+pub struct WarnLimiter {
+    interval: Duration,
+    last: BTreeMap<&'static str, (Instant, u64)>,
+}
+
+impl WarnLimiter {
+    pub fn new(interval: Duration) -> Self {
+        WarnLimiter {
+            interval,
+            last: BTreeMap::new(),
+        }
+    }
+
+    /// Logs `message` for `cause` unless one was logged within the interval.
+    /// Returns whether it logged.
+    pub fn warn(&mut self, cause: &'static str, message: &dyn std::fmt::Display) -> bool {
+        let now = Instant::now();
+        match self.last.get_mut(cause) {
+            Some((at, suppressed)) if now.duration_since(*at) < self.interval => {
+                *suppressed += 1;
+                false
+            }
+            Some((at, suppressed)) => {
+                tracing::warn!("{message} ({suppressed} more of `{cause}` since the last warning)");
+                *at = now;
+                *suppressed = 0;
+                true
+            }
+            None => {
+                tracing::warn!("{message}");
+                self.last.insert(cause, (now, 0));
+                true
+            }
+        }
+    }
+}
+
+/// The model state and everything carried from frame to frame of one camera stream.
+pub struct Pipeline {
+    model: SceneFilter,
+    device: burn::prelude::Device,
+    state: State,
+    config: PipelineConfig,
+    last_stamp_ns: Option<i64>,
+    last_size: Option<(u32, u32)>,
+    pose: Isometry3<f64>,
+    frames_in_stream: u64,
+    reset_requested: Arc<AtomicBool>,
+    counters: PipelineCounters,
+    warnings: WarnLimiter,
+}
+
+impl Pipeline {
+    pub fn new(model: SceneFilter, config: PipelineConfig) -> Self {
+        let warn_interval = Duration::from_secs(10);
+        Pipeline {
+            model,
+            device: scenefilter_model::backend::default_device(),
+            state: State::new(),
+            config,
+            last_stamp_ns: None,
+            last_size: None,
+            pose: Isometry3::identity(),
+            frames_in_stream: 0,
+            reset_requested: Arc::new(AtomicBool::new(false)),
+            counters: PipelineCounters::default(),
+            warnings: WarnLimiter::new(warn_interval),
+        }
+    }
+
+    pub fn with_warn_interval(mut self, interval: Duration) -> Self {
+        self.warnings = WarnLimiter::new(interval);
+        self
+    }
+
+    /// A flag that, once set, resets the state before the next frame.
+    pub fn reset_handle(&self) -> Arc<AtomicBool> {
+        self.reset_requested.clone()
+    }
+
+    pub fn set_runtime(&mut self, runtime: RuntimeParams) {
+        self.config.runtime = runtime;
+    }
+
+    pub fn config(&self) -> &PipelineConfig {
+        &self.config
+    }
+
+    pub fn counters(&self) -> &PipelineCounters {
+        &self.counters
+    }
+
+    /// Counts a frame dropped before it reached the pipeline (e.g. by the synchroniser).
+    pub fn count_reject(&mut self, cause: &'static str) {
+        PipelineCounters::bump(&mut self.counters.rejected, cause);
+    }
+
+    /// Processes one frame; a rejected frame leaves the state as it was.
+    pub fn process(
+        &mut self,
+        camera: &Image,
+        flow: Option<&Image>,
+        wants: Wants,
+    ) -> Result<FrameOutput, Reject> {
+        let result = self.process_inner(camera, flow, wants);
+        match &result {
+            Ok(_) => self.counters.processed += 1,
+            Err(reject) => {
+                let cause = reject.cause();
+                PipelineCounters::bump(&mut self.counters.rejected, cause);
+                self.warnings.warn(cause, reject);
+            }
+        }
+        result
+    }
+
+    fn process_inner(
+        &mut self,
+        camera: &Image,
+        flow: Option<&Image>,
+        wants: Wants,
+    ) -> Result<FrameOutput, Reject> {
+        let started = Instant::now();
+        // Camera: encoding, then size limits before decoding anything.
+        if !CAMERA_ENCODINGS.contains(&camera.encoding.as_str()) {
+            return Err(Reject::CameraEncoding(camera.encoding.clone()));
+        }
+        let pixels = camera.width as u64 * camera.height as u64;
+        if pixels > self.config.max_input_pixels {
+            return Err(Reject::CameraTooLarge {
+                width: camera.width,
+                height: camera.height,
+                max: self.config.max_input_pixels,
+            });
+        }
+        let rgb = image::to_rgb8(camera).map_err(Reject::CameraImage)?;
+        let stamp = camera.header.stamp;
+        if stamp.validate().is_err() {
+            return Err(Reject::BadStamp {
+                stamp_ns: stamp.to_nanos(),
+            });
+        }
+        let stamp_ns = stamp.to_nanos();
+        let size = (camera.width, camera.height);
+
+        // Does the state carry over?
+        let rt = &self.config.runtime;
+        let mut reset = None;
+        let mut dt = 0.0;
+        if let Some(last) = self.last_stamp_ns {
+            let delta_s = (stamp_ns as i128 - last as i128) as f64 * 1e-9;
+            if delta_s == 0.0 {
+                return Err(Reject::DuplicateStamp { stamp_ns });
+            }
+            if delta_s < 0.0 {
+                if -delta_s <= rt.reorder_window {
+                    return Err(Reject::OutOfOrder {
+                        stamp_ns,
+                        behind_s: -delta_s,
+                    });
+                }
+                reset = Some(ResetCause::StampBackwards);
+            } else if delta_s > rt.reset_gap {
+                reset = Some(ResetCause::Gap);
+            } else {
+                dt = delta_s;
+            }
+        }
+        if reset.is_none() && self.last_size.is_some_and(|s| s != size) {
+            reset = Some(ResetCause::SizeChange);
+        }
+        if reset.is_none() && self.reset_requested.load(Ordering::Acquire) {
+            reset = Some(ResetCause::Requested);
+        }
+
+        // Flow: decoded and checked, or zero.
+        let (mw, mh) = (self.config.input_width, self.config.input_height);
+        let flow_field = match flow.map(|f| self.prepare_flow(f, size, mw, mh)) {
+            Some(Ok(field)) => Some(field),
+            Some(Err(cause)) => {
+                PipelineCounters::bump(&mut self.counters.rejected, cause);
+                self.warnings.warn(
+                    cause,
+                    &format_args!("flow image at stamp {stamp_ns} ns unusable: {cause}"),
+                );
+                if self.config.runtime.missing_flow == MissingFlow::Skip {
+                    return Err(Reject::FlowSkipped(cause));
+                }
+                None
+            }
+            None => None,
+        };
+        let flow_use = if flow_field.is_some() {
+            FlowUse::Given
+        } else {
+            FlowUse::Zero
+        };
+        let flow_field = flow_field.unwrap_or_else(|| FlowField::zeros(mh, mw));
+
+        let frame_values = resize::rgb_to_planar(
+            rgb.as_raw(),
+            rgb.width() as usize,
+            rgb.height() as usize,
+            mw,
+            mh,
+        );
+        let frame = tensor_from_vec("frame", frame_values, [1, 3, mh, mw], &self.device)
+            .map_err(Reject::Model)?;
+        let flow_t = tensor_from_vec("flow", flow_field.data, [1, 2, mh, mw], &self.device)
+            .map_err(Reject::Model)?;
+
+        if let Some(cause) = reset {
+            self.state.reset();
+            self.frames_in_stream = 0;
+            dt = 0.0;
+            if cause == ResetCause::StampBackwards {
+                // A looping bag replays the same world: start the trajectory afresh.
+                self.pose = Isometry3::identity();
+            }
+            self.reset_requested.store(false, Ordering::Release);
+            PipelineCounters::bump(&mut self.counters.resets, cause.as_str());
+            tracing::info!("state reset before stamp {stamp_ns} ns: {}", cause.as_str());
+        }
+        if self.last_stamp_ns.is_none() {
+            dt = 0.0;
+        }
+
+        let pre_time = started.elapsed();
+        let step_started = Instant::now();
+        // On error `step` leaves the state as it was.
+        let out = self
+            .model
+            .step(&mut self.state, frame, flow_t)
+            .map_err(Reject::Model)?;
+        let (pose_values, _) = tensor_to_vec(out.pose.clone());
+        let (class_values, depth_values) = (
+            wants
+                .class_ids
+                .then(|| int_tensor_to_vec(out.class_ids()).0),
+            wants.depth.then(|| tensor_to_vec(out.depth.clone()).0),
+        );
+        let step_time = step_started.elapsed();
+
+        let post_started = Instant::now();
+        let motion: [f32; 6] = match pose_values.get(..6) {
+            Some(m) if m.iter().all(|v| v.is_finite()) => [m[0], m[1], m[2], m[3], m[4], m[5]],
+            _ => {
+                PipelineCounters::bump(&mut self.counters.repaired, "pose_nonfinite");
+                [0.0; 6]
+            }
+        };
+        let relative = if self.frames_in_stream == 0 {
+            Isometry3::identity()
+        } else {
+            isometry_from_motion(motion)
+        };
+        self.pose *= relative;
+        self.frames_in_stream += 1;
+        self.last_stamp_ns = Some(stamp_ns);
+        self.last_size = Some(size);
+
+        let (ow, oh) = match self.config.output_size {
+            OutputSize::Model => (mw, mh),
+            OutputSize::Input => (size.0 as usize, size.1 as usize),
+        };
+        let class_ids = class_values.and_then(|ids| {
+            let ids: Vec<u8> = ids.into_iter().map(|i| i.clamp(0, 255) as u8).collect();
+            let ids = resize::nearest(&ids, mw, mh, ow, oh);
+            GrayImage::from_raw(ow as u32, oh as u32, ids)
+        });
+        let depth = depth_values.and_then(|d| {
+            let d = if (ow, oh) == (mw, mh) {
+                d
+            } else {
+                resize::depth_aware(
+                    &DepthMap {
+                        width: mw,
+                        height: mh,
+                        data: d,
+                    },
+                    ow,
+                    oh,
+                )
+            };
+            Float1Image::from_raw(ow as u32, oh as u32, d)
+        });
+        let frame_id = if self.config.image_frame.is_empty() {
+            camera.header.frame_id.clone()
+        } else {
+            self.config.image_frame.clone()
+        };
+        Ok(FrameOutput {
+            header: Header::new(stamp, frame_id),
+            stamp_ns,
+            input_size: size,
+            reset,
+            flow: flow_use,
+            class_ids,
+            depth,
+            pose: self.pose,
+            relative,
+            dt,
+            frame_in_stream: self.frames_in_stream,
+            step_time,
+            other_time: pre_time + post_started.elapsed(),
+        })
+    }
+
+    /// Decodes a flow image and brings it to the model's input size, or names why not.
+    fn prepare_flow(
+        &mut self,
+        flow: &Image,
+        camera_size: (u32, u32),
+        mw: usize,
+        mh: usize,
+    ) -> Result<FlowField, &'static str> {
+        if flow.encoding != "32FC2" {
+            return Err("flow_encoding");
+        }
+        let pixels = flow.width as u64 * flow.height as u64;
+        if pixels > self.config.max_input_pixels {
+            return Err("flow_too_large");
+        }
+        let decoded = image::to_flow(flow).map_err(|e| match e {
+            ImageError::Empty { .. } => "flow_empty",
+            ImageError::TooLarge { .. } => "flow_too_large",
+            ImageError::DataLength { .. } => "flow_data_length",
+            ImageError::StepTooSmall { .. } => "flow_step",
+            _ => "flow_invalid",
+        })?;
+        let (fw, fh) = (decoded.width() as usize, decoded.height() as usize);
+        if (fw as u32, fh as u32) != camera_size {
+            let flow_aspect = fw as f64 / fh as f64;
+            let cam_aspect = camera_size.0 as f64 / camera_size.1 as f64;
+            if (flow_aspect / cam_aspect - 1.0).abs() > FLOW_ASPECT_TOLERANCE {
+                return Err("flow_size_mismatch");
+            }
+            PipelineCounters::bump(&mut self.counters.repaired, "flow_resized");
+        }
+        // Interleaved (u, v) -> planar [2,H,W], non-finite values counted and zeroed.
+        let raw = decoded.as_raw();
+        let n = fw * fh;
+        let mut data = vec![0f32; 2 * n];
+        let mut nonfinite = 0usize;
+        for (i, uv) in raw.chunks_exact(2).enumerate() {
+            let (u, v) = (uv[0], uv[1]);
+            if u.is_finite() && v.is_finite() {
+                data[i] = u;
+                data[n + i] = v;
+            } else {
+                nonfinite += 1;
+            }
+        }
+        if nonfinite > 0 {
+            let fraction = nonfinite as f64 / n as f64;
+            if fraction > self.config.runtime.max_nonfinite_flow {
+                return Err("flow_nonfinite");
+            }
+            PipelineCounters::bump(&mut self.counters.repaired, "flow_nonfinite_zeroed");
+        }
+        let field = FlowField {
+            width: fw,
+            height: fh,
+            data,
+        };
+        Ok(resize::flow(&field, mw, mh))
+    }
+}
