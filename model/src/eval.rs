@@ -457,7 +457,11 @@ pub struct BaselineStats {
 }
 
 /// Majority class and mean depth over `max_clips` clips spread evenly over `dataset`.
-pub fn baseline_stats(dataset: &ClipDataset, max_clips: usize, source: &str) -> Result<BaselineStats> {
+pub fn baseline_stats(
+    dataset: &ClipDataset,
+    max_clips: usize,
+    source: &str,
+) -> Result<BaselineStats> {
     let mut counts = [0u64; 256];
     let (mut depth_sum, mut depth_n) = (0f64, 0u64);
     let n = dataset.len().min(max_clips);
@@ -520,7 +524,12 @@ pub struct EvalOptions {
 
 impl EvalOptions {
     /// Options with the defaults for `weights` on `split` of `data`, writing to `out`.
-    pub fn new(data: impl Into<PathBuf>, split: Split, weights: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+    pub fn new(
+        data: impl Into<PathBuf>,
+        split: Split,
+        weights: impl Into<PathBuf>,
+        out: impl Into<PathBuf>,
+    ) -> Self {
         Self {
             data: data.into(),
             split,
@@ -771,8 +780,13 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
     let out = model.forward_sequence(batch.frames, batch.flows)?;
     let pred = predictions(&out).remove(0);
     write_grid(&options.out.join("grid.png"), &grid_clip, &pred)?;
-    let sequence_trajectory =
-        sequence_trajectory(&model, &dataset, &options.out.join("trajectory.png"), &device, &transform)?;
+    let sequence_trajectory = sequence_trajectory(
+        &model,
+        &dataset,
+        &options.out.join("trajectory.png"),
+        &device,
+        &transform,
+    )?;
 
     let report = Report {
         model: summary,
@@ -806,7 +820,9 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
 /// The per-class IoU table as Markdown.
 pub fn per_class_table(s: &Summary) -> String {
     let f = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{:.3}", v));
-    let mut text = String::from("| id | class | IoU | accuracy | truth pixels |\n| --- | --- | --- | --- | --- |\n");
+    let mut text = String::from(
+        "| id | class | IoU | accuracy | truth pixels |\n| --- | --- | --- | --- | --- |\n",
+    );
     for c in &s.per_class {
         text.push_str(&format!(
             "| {} | {} | {} | {} | {} |\n",
@@ -925,7 +941,9 @@ pub fn write_grid(path: &Path, clip: &Clip, pred: &ClipPrediction) -> Result<()>
     for f in 0..t {
         let rgb: Vec<u8> = (0..n)
             .flat_map(|i| {
-                (0..3).map(move |c| (clip.images[f * 3 * n + c * n + i].clamp(0.0, 1.0) * 255.0).round() as u8)
+                (0..3).map(move |c| {
+                    (clip.images[f * 3 * n + c * n + i].clamp(0.0, 1.0) * 255.0).round() as u8
+                })
             })
             .collect();
         let tiles = [
@@ -1008,7 +1026,14 @@ mod tests {
         assert!((s.ate_m.unwrap() - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
         assert!((s.rpe_trans_m.unwrap() - 1.0).abs() < 1e-12);
         let mut exact = MetricsAccumulator::new();
-        exact.add_trajectory(&truth, &[[0.0; 6], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]]);
+        exact.add_trajectory(
+            &truth,
+            &[
+                [0.0; 6],
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ],
+        );
         assert!(exact.finish().ate_m.unwrap() < 1e-12);
     }
 

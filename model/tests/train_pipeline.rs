@@ -95,7 +95,10 @@ fn pretrain_then_finetune_then_evaluate() {
     let rows = read_metrics(&pre.join("metrics.csv")).unwrap();
     assert_eq!(rows.len(), 8, "one row per epoch and split");
     let train: Vec<_> = rows.iter().filter(|r| r.split == SPLIT_TRAIN).collect();
-    let val: Vec<_> = rows.iter().filter(|r| r.split == SPLIT_VALIDATION).collect();
+    let val: Vec<_> = rows
+        .iter()
+        .filter(|r| r.split == SPLIT_VALIDATION)
+        .collect();
     for column in ["loss_total", "loss_segmentation", "loss_depth"] {
         let first = train[0].value(column).unwrap();
         let last = train[3].value(column).unwrap();
@@ -133,7 +136,12 @@ fn pretrain_then_finetune_then_evaluate() {
     let report = evaluate(&options, |_, _| {}).unwrap();
     assert_eq!(report.height, 32, "resolution taken from the training run");
     assert_eq!(report.model.clips, 6);
-    for f in ["report.json", "per_class_iou.md", "grid.png", "trajectory.png"] {
+    for f in [
+        "report.json",
+        "per_class_iou.md",
+        "grid.png",
+        "trajectory.png",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let json: serde_json::Value =
@@ -200,7 +208,10 @@ fn an_interrupted_corrupted_e2e_run_resumes_exactly() {
     assert_eq!(steps, 4);
     assert!(checkpoint.ends_with("step_00000004"), "{checkpoint:?}");
     assert!(checkpoint.join("optimizer.bpk").is_file());
-    assert!(parts.join("checkpoints/step_00000002").is_dir(), "every-N-steps checkpoint");
+    assert!(
+        parts.join("checkpoints/step_00000002").is_dir(),
+        "every-N-steps checkpoint"
+    );
     // Ctrl-C path: the stop flag set before the next step.
     let control = RunControl::default();
     control
@@ -235,7 +246,9 @@ fn an_interrupted_corrupted_e2e_run_resumes_exactly() {
     for (x, y) in ma.iter().zip(&mb) {
         for (va, vb) in x.values.iter().zip(&y.values) {
             match (va, vb) {
-                (Some(p), Some(q)) => assert!((p - q).abs() <= 1e-3 * p.abs().max(1.0), "{x:?} vs {y:?}"),
+                (Some(p), Some(q)) => {
+                    assert!((p - q).abs() <= 1e-3 * p.abs().max(1.0), "{x:?} vs {y:?}")
+                }
                 (None, None) => {}
                 _ => panic!("{x:?} vs {y:?}"),
             }
@@ -265,7 +278,12 @@ fn bad_input_is_a_clear_error_and_loses_nothing() {
     assert!(matches!(err, TrainError::EmptySplit { .. }), "{err}");
     assert!(err.to_string().contains("validation"), "{err}");
     let err = evaluate(
-        &EvalOptions::new(&data, Split::Test, tmp.path().join("w.bpk"), tmp.path().join("e")),
+        &EvalOptions::new(
+            &data,
+            Split::Test,
+            tmp.path().join("w.bpk"),
+            tmp.path().join("e"),
+        ),
         |_, _| {},
     )
     .unwrap_err();
@@ -292,8 +310,17 @@ fn bad_input_is_a_clear_error_and_loses_nothing() {
     assert!(matches!(err, TrainError::Model(_)), "{err}");
     assert!(!tmp.path().join("run_other").exists());
     let other_config = tmp.path().join("small.config.json");
-    std::fs::write(&other_config, serde_json::to_string_pretty(&other.model).unwrap()).unwrap();
-    let mut options = EvalOptions::new(&data, Split::Validation, run.join("weights/last.bpk"), tmp.path().join("e"));
+    std::fs::write(
+        &other_config,
+        serde_json::to_string_pretty(&other.model).unwrap(),
+    )
+    .unwrap();
+    let mut options = EvalOptions::new(
+        &data,
+        Split::Validation,
+        run.join("weights/last.bpk"),
+        tmp.path().join("e"),
+    );
     options.model_config = Some(other_config);
     let err = evaluate(&options, |_, _| {}).unwrap_err();
     assert!(err.to_string().contains("do not fit"), "{err}");
@@ -307,7 +334,7 @@ fn bad_input_is_a_clear_error_and_loses_nothing() {
     let err = trainer::resume(&run, Some(2), &quiet()).unwrap_err();
     assert!(err.to_string().contains("model.bpk"), "{err}");
     assert_eq!(files_of(&run), damaged, "a failed resume wrote nothing");
-    std::fs::write(&latest.join("optimizer.bpk"), b"not burnpack").unwrap();
+    std::fs::write(latest.join("optimizer.bpk"), b"not burnpack").unwrap();
     std::fs::write(&model_file, &bytes).unwrap();
     let err = trainer::resume(&run, Some(2), &quiet()).unwrap_err();
     assert!(err.to_string().contains("optimizer.bpk"), "{err}");

@@ -131,7 +131,12 @@ pub struct Loaded {
 
 /// Reads checkpoint `dir` for the run configured by `config`. Writes nothing.
 pub fn load(dir: &Path, config: &TrainConfig, device: &Device) -> Result<Loaded> {
-    for file in ["model.bpk", "model.config.json", "optimizer.bpk", "state.json"] {
+    for file in [
+        "model.bpk",
+        "model.config.json",
+        "optimizer.bpk",
+        "state.json",
+    ] {
         let p = dir.join(file);
         if !p.is_file() {
             return Err(checkpoint_error(&p, "missing"));

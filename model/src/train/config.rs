@@ -295,10 +295,11 @@ impl TrainConfig {
             .excluded
             .iter()
             .map(|s| {
-                s.parse::<SequenceKey>().map_err(|reason| TrainError::Config {
-                    field: "excluded".into(),
-                    reason,
-                })
+                s.parse::<SequenceKey>()
+                    .map_err(|reason| TrainError::Config {
+                        field: "excluded".into(),
+                        reason,
+                    })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(ClipConfig {

@@ -52,13 +52,7 @@ pub struct MetricsRow {
 
 impl MetricsRow {
     /// A row from a summary of the metrics.
-    pub fn from_summary(
-        epoch: usize,
-        split: &str,
-        steps: u64,
-        seconds: f64,
-        s: &Summary,
-    ) -> Self {
+    pub fn from_summary(epoch: usize, split: &str, steps: u64, seconds: f64, s: &Summary) -> Self {
         let values = METRIC_COLUMNS
             .iter()
             .map(|c| s.value(c))
@@ -177,8 +171,9 @@ pub struct StepRow {
 
 /// Writes `rows` as `steps.csv`.
 pub fn write_steps(path: &Path, rows: &[StepRow]) -> Result<()> {
-    let mut text =
-        String::from("step,epoch,loss_total,loss_segmentation,loss_depth,loss_pose,clips,seconds\n");
+    let mut text = String::from(
+        "step,epoch,loss_total,loss_segmentation,loss_depth,loss_pose,clips,seconds\n",
+    );
     for r in rows {
         let l = r.losses;
         let _ = writeln!(

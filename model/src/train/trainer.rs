@@ -31,7 +31,9 @@ use super::plots::draw_run_plots;
 use super::{io_error, Result, TrainError};
 use crate::data::carla::{ClipDataset, Split};
 use crate::data::loader::{shuffled_order, ClipLoader, LoaderConfig};
-use crate::eval::{corruption_transform, run_model, split_name, train_config_path_for, MetricsAccumulator};
+use crate::eval::{
+    corruption_transform, run_model, split_name, train_config_path_for, MetricsAccumulator,
+};
 use crate::net::SceneFilter;
 
 /// How a run is driven from outside.
@@ -100,9 +102,7 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     let device = crate::backend::default_device().autodiff();
     device.seed(config.seed);
     let model = match &config.init_from {
-        Some(path) => {
-            crate::weights::load_with_config(&config.model_config(), path, &device)?
-        }
+        Some(path) => crate::weights::load_with_config(&config.model_config(), path, &device)?,
         None => config.model_config().init(&device)?,
     };
     std::fs::create_dir_all(run).map_err(|e| io_error(run, e))?;
@@ -311,7 +311,9 @@ fn train_loop(
                 });
             }
             if config.checkpoint_every > 0
-                && state.global_step.is_multiple_of(config.checkpoint_every as u64)
+                && state
+                    .global_step
+                    .is_multiple_of(config.checkpoint_every as u64)
                 && more_in_epoch
             {
                 let name = format!("step_{:08}", state.global_step);
@@ -370,7 +372,10 @@ fn train_loop(
         }
         save_weights(run, "last", config, &model)?;
         let val_loss = val_summary.loss_total.unwrap_or(f64::INFINITY);
-        if state.best_validation.is_none_or(|(best, _)| val_loss < best) {
+        if state
+            .best_validation
+            .is_none_or(|(best, _)| val_loss < best)
+        {
             state.best_validation = Some((val_loss, epoch));
             save_weights(run, "best", config, &model)?;
         }
