@@ -108,15 +108,18 @@ fn node_options(initial: &ParamSet, live: Arc<LiveParams>) -> NodeOptions {
         if name == "use_sim_time" {
             return Ok(());
         }
+        let value = from_ros_value(value).ok_or_else(|| format!("`{name}`: unsupported type"))?;
+        let mut set = live.set.lock().unwrap_or_else(|p| p.into_inner());
+        let mut candidate = set.clone();
+        candidate.set(name, value).map_err(|e| e.to_string())?;
+        if candidate == *set {
+            return Ok(()); // declaration, or no change
+        }
         if !runtime_names.contains(&name) {
             return Err(format!(
                 "parameter `{name}` is read-only while the node runs"
             ));
         }
-        let value = from_ros_value(value).ok_or_else(|| format!("`{name}`: unsupported type"))?;
-        let mut set = live.set.lock().unwrap_or_else(|p| p.into_inner());
-        let mut candidate = set.clone();
-        candidate.set(name, value).map_err(|e| e.to_string())?;
         let runtime = RuntimeParams::from_set(&candidate).map_err(|e| e.to_string())?;
         *set = candidate;
         *live.runtime.lock().unwrap_or_else(|p| p.into_inner()) = runtime;

@@ -222,14 +222,20 @@ async fn exchange() {
     // Let the node's publishers match ours too.
     tokio::time::sleep(Duration::from_millis(1500)).await;
 
-    let wait_for_odom = |ms: i64| {
+    // Waits for the `times`-th output of stamp `ms` (stamps repeat when the stream loops).
+    let wait_for_odom = |ms: i64, times: usize| {
         let rx = rx.clone();
         async move {
             let deadline = Instant::now() + Duration::from_secs(20);
             loop {
                 {
                     let r = rx.lock().unwrap();
-                    if r.odoms.iter().any(|o| o.header.stamp == stamp(ms)) {
+                    if r.odoms
+                        .iter()
+                        .filter(|o| o.header.stamp == stamp(ms))
+                        .count()
+                        >= times
+                    {
                         let n = |t: &str| {
                             r.images.get(t).map_or(0, |v| {
                                 v.iter().filter(|i| i.header.stamp == stamp(ms)).count()
@@ -238,7 +244,7 @@ async fn exchange() {
                         if n("/scenefilter/segmentation")
                             + n("/scenefilter/segmentation/color")
                             + n("/scenefilter/depth")
-                            == 3
+                            >= 3 * times
                         {
                             return;
                         }
@@ -285,13 +291,16 @@ async fn exchange() {
         plan.push((i * 100, Some(c), Some(f)));
     }
 
+    let mut sent_times: BTreeMap<i64, usize> = BTreeMap::new();
     for (ms, cam, fl) in plan {
         if let Some(f) = fl {
             flow_pub.async_publish(f).await.unwrap();
         }
         cam_pub.async_publish(cam.unwrap()).await.unwrap();
         if !rejected.contains(&ms) {
-            wait_for_odom(ms).await;
+            let times = sent_times.entry(ms).or_insert(0);
+            *times += 1;
+            wait_for_odom(ms, *times).await;
         } else {
             tokio::time::sleep(Duration::from_millis(200)).await;
         }

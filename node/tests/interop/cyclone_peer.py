@@ -103,7 +103,7 @@ def main():
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     dp = DomainParticipant(domain)
     sensor = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), Policy.Durability.Volatile)
-    reliable = Qos(Policy.Reliability.Reliable(duration=1_000_000_000), Policy.History.KeepLast(10),
+    reliable = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10),
                    Policy.Durability.Volatile)
     keep = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(100))
     cam_w = DataWriter(dp, Topic(dp, "rt/camera/image_raw", Image), qos=sensor)
@@ -114,7 +114,7 @@ def main():
         "depth": DataReader(dp, Topic(dp, "rt/scenefilter/depth", Image), qos=keep),
     }
     odom_r = DataReader(dp, Topic(dp, "rt/scenefilter/odom", Odometry),
-                        qos=Qos(Policy.Reliability.Reliable(duration=1_000_000_000), Policy.History.KeepLast(100)))
+                        qos=Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(100)))
 
     # Wait until the node matched our writers and we matched its writers.
     deadline = time.time() + 60
