@@ -167,7 +167,6 @@ impl Evaluation {
         let Some((ids, depth, pose)) = self.pred.get(&stamp) else {
             return;
         };
-        let mut used = false;
         if let (Some(ids), Some(truth)) = (ids, self.gt_seg.remove(&stamp)) {
             let pred = resize::nearest(
                 ids.as_raw(),
@@ -180,7 +179,6 @@ impl Evaluation {
                 .get_or_insert_with(|| ConfusionMatrix::new(palette::NUM_CLASSES))
                 .add(truth.as_raw(), &pred, None);
             self.seg_frames += 1;
-            used = true;
         }
         if let (Some(d), Some(truth)) = (depth, self.gt_depth.remove(&stamp)) {
             let pred = resize::depth_aware(
@@ -196,18 +194,14 @@ impl Evaluation {
                 .get_or_insert_with(|| DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1))
                 .add(truth.as_raw(), &pred);
             self.depth_frames += 1;
-            used = true;
         }
         if let Some(truth) = self.gt_odom.remove(&stamp) {
             if let Some(seg) = self.segments.last_mut() {
                 seg.estimated.push(*pose);
                 seg.truth.push(truth);
             }
-            used = true;
         }
-        if used {
-            self.pred.remove(&stamp);
-        }
+        // The prediction stays (bounded) until the other ground-truth topics of its stamp came.
     }
 
     fn truth(&mut self, msg: &scenefilter_msgs::bag::BagMessage) -> anyhow::Result<()> {

@@ -1,0 +1,102 @@
+//! Offline mode over a bag made from the CARLA-layout fixture by `carla_to_bag`: every
+//! output topic is written for every frame with the input stamps, and the metrics against
+//! the bag's ground truth are printed and saved.
+
+use std::process::Command;
+
+use scenefilter_msgs::bag::Bag;
+use scenefilter_msgs::sensor_msgs::Image;
+
+#[test]
+fn offline_bag_to_bag_with_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    let out = dir.path().join("out");
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/carla");
+    let made = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
+        .arg(&fixture)
+        .arg(&input)
+        .args(["--frames", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let run = Command::new(env!("CARGO_BIN_EXE_perception_node"))
+        .arg("--bag")
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--random-weights",
+            "--input-width",
+            "128",
+            "--input-height",
+            "64",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("mIoU") && stdout.contains("ATE"),
+        "{stdout}"
+    );
+
+    let in_bag = Bag::open(&input).unwrap();
+    let cameras: Vec<Image> = in_bag
+        .read_all()
+        .unwrap()
+        .iter()
+        .filter(|m| m.topic.name == "/camera/image_raw")
+        .map(|m| m.decode().unwrap())
+        .collect();
+    assert!(!cameras.is_empty());
+    let bag = Bag::open(&out).unwrap();
+    let msgs = bag.read_all().unwrap();
+    for (topic, enc) in [
+        ("/scenefilter/segmentation", "mono8"),
+        ("/scenefilter/segmentation/color", "rgb8"),
+        ("/scenefilter/depth", "32FC1"),
+    ] {
+        let imgs: Vec<Image> = msgs
+            .iter()
+            .filter(|m| m.topic.name == topic)
+            .map(|m| m.decode().unwrap())
+            .collect();
+        assert_eq!(imgs.len(), cameras.len(), "{topic}");
+        for (img, cam) in imgs.iter().zip(&cameras) {
+            assert_eq!(img.header.stamp, cam.header.stamp);
+            assert_eq!(
+                (img.encoding.as_str(), img.width, img.height),
+                (enc, 128, 64)
+            );
+        }
+    }
+    for topic in [
+        "/scenefilter/pose",
+        "/scenefilter/odom",
+        "/tf",
+        "/diagnostics",
+    ] {
+        assert!(
+            msgs.iter().any(|m| m.topic.name == topic),
+            "{topic} missing"
+        );
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let m = &metrics["metrics"];
+    assert_eq!(m["segmentation_frames"], cameras.len());
+    assert_eq!(m["depth_frames"], cameras.len());
+    assert_eq!(m["pose_frames"], cameras.len());
+    assert!(m["miou"].as_f64().unwrap() >= 0.0 && m["depth_abs_rel"].as_f64().unwrap() > 0.0);
+    assert!(m["ate_m"].as_f64().unwrap().is_finite());
+}
