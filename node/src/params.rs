@@ -247,8 +247,7 @@ impl ParamSet {
         let doc: serde_yaml::Value =
             serde_yaml::from_str(text).map_err(|e| file_err(e.to_string()))?;
         let mut blocks = Vec::new();
-        collect_parameter_blocks(&doc, String::new(), &mut blocks)
-            .map_err(|reason| file_err(reason))?;
+        collect_parameter_blocks(&doc, String::new(), &mut blocks).map_err(file_err)?;
         if blocks.is_empty() {
             return Err(file_err(
                 "no `ros__parameters` block (expected `node_name: {ros__parameters: {..}}`)".into(),
@@ -259,7 +258,7 @@ impl ParamSet {
                 continue;
             }
             let mut flat = Vec::new();
-            flatten_params(params, String::new(), &mut flat).map_err(|reason| file_err(reason))?;
+            flatten_params(params, String::new(), &mut flat).map_err(file_err)?;
             for (name, value) in flat {
                 self.set(&name, value)
                     .map_err(|e| file_err(e.to_string()))?;

@@ -258,7 +258,7 @@ pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), Mo
         }
     };
     let factor = config.downsampling();
-    if p.input_width % factor != 0 || p.input_height % factor != 0 {
+    if !p.input_width.is_multiple_of(factor) || !p.input_height.is_multiple_of(factor) {
         return Err(ModelSetupError::InputSize {
             width: p.input_width,
             height: p.input_height,

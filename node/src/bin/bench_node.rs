@@ -321,12 +321,13 @@ async fn drive(a: &Args, step_p50: f64) -> anyhow::Result<()> {
             }
             tokio::time::sleep(Duration::from_micros(500)).await;
         }
-        let t = timing.lock().unwrap();
-        let last = t.got[&key].iter().flatten().max().copied().unwrap();
+        let last = {
+            let t = timing.lock().unwrap();
+            t.got[&key].iter().flatten().max().copied().unwrap()
+        };
         if i > 0 {
             latencies.push(last.duration_since(sent).as_secs_f64() * 1e3);
         }
-        drop(t);
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let p = |q| percentile(&latencies, q).unwrap_or(f64::NAN);
