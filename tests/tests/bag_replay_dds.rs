@@ -60,7 +60,7 @@ fn write_bag(dir: &std::path::Path) {
 
 type Log<T> = Arc<Mutex<Vec<(Instant, T)>>>;
 
-fn subscribe<M: serde::de::DeserializeOwned + Send + 'static>(
+fn subscribe<M: serde::de::DeserializeOwned + Send + Sync + 'static>(
     node: &mut ros2_client::Node,
     topic: &str,
     pkg: &str,
