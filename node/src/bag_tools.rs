@@ -105,7 +105,7 @@ pub fn echo(
             writeln!(out, "{line}")?;
         } else {
             let yaml = serde_yaml::to_string(&value)?;
-            write!(out, "{yaml}---\n")?;
+            writeln!(out, "{yaml}---")?;
         }
         count += 1;
     }

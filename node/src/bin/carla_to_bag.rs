@@ -282,11 +282,7 @@ fn twist_between(prev: Option<&Isometry3<f64>>, cur: &Isometry3<f64>, fps: f64) 
 
 fn progress(done: usize, total: usize, started: Instant, what: &str) {
     let width = 30;
-    let filled = if total == 0 {
-        width
-    } else {
-        done * width / total
-    };
+    let filled = (done * width).checked_div(total).unwrap_or(width);
     let rate = done as f64 / started.elapsed().as_secs_f64().max(1e-6);
     let eta = if rate > 0.0 {
         (total - done) as f64 / rate
@@ -306,9 +302,8 @@ fn main() -> anyhow::Result<()> {
     if !(args.fps.is_finite() && args.fps > 0.0) {
         bail!("--fps must be positive, not {}", args.fps);
     }
-    if !(args.gap.is_finite() && args.gap >= 0.0)
-        || !(args.start_time.is_finite() && args.start_time >= 0.0)
-    {
+    let negative_or_nan = |v: f64| !v.is_finite() || v < 0.0;
+    if negative_or_nan(args.gap) || negative_or_nan(args.start_time) {
         bail!("--gap and --start-time must be non-negative seconds");
     }
     let compression = match args.compression.as_str() {
