@@ -333,12 +333,21 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         odom: params.odom_frame.clone(),
         camera: params.camera_frame.clone(),
     };
+    let viz = crate::viz::Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
     let inference = {
         let shared = shared.clone();
         let publishers = publishers.clone();
         std::thread::Builder::new()
             .name("inference".into())
-            .spawn(move || inference_loop(&mut pipeline, &shared, &publishers, &frames))
+            .spawn(move || {
+                inference_loop(&mut pipeline, &shared, &publishers, &frames, viz.as_ref());
+                if let Some(viz) = viz {
+                    match viz.finish() {
+                        Ok(s) => tracing::info!("rerun: {} frames logged, {} dropped", s.logged, s.dropped),
+                        Err(e) => tracing::warn!("rerun: {e}"),
+                    }
+                }
+            })
             .context("starting the inference thread")?
     };
     tracing::info!(
@@ -511,8 +520,10 @@ fn inference_loop(
     shared: &Shared,
     publishers: &Publishers,
     frames: &Frames,
+    viz: Option<&crate::viz::Visualizer>,
 ) {
     let mut generation = 0;
+    let mut logged_frames = 0u64;
     let mut publish_warn = WarnLimiter::new(Duration::from_secs(10));
     loop {
         let Some(pair) = shared.slot.take_timeout(Duration::from_millis(100)) else {
@@ -580,6 +591,14 @@ fn inference_loop(
                     publish_warn.warn("publish", &"publishing an output failed");
                 }
                 d.output(pair.received.elapsed(), out.step_time);
+                drop(d);
+                if let Some(viz) = viz {
+                    let mut log = crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
+                    log.scalars.push(("latency_ms".into(), pair.received.elapsed().as_secs_f64() * 1e3));
+                    log.scalars.push(("dropped_frames".into(), viz.dropped() as f64));
+                    viz.log(log);
+                    logged_frames += 1;
+                }
             }
             Err(e) => {
                 lock(&shared.diagnostics).publish_error();

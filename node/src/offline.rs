@@ -151,6 +151,11 @@ fn bounded<V>(map: &mut BTreeMap<i64, V>) {
 }
 
 impl Evaluation {
+    /// The ground-truth pose of the latest stamp read so far.
+    fn latest_truth_pose(&self) -> Option<(i64, Isometry3<f64>)> {
+        self.gt_odom.last_key_value().map(|(s, p)| (*s, *p))
+    }
+
     fn prediction(&mut self, out: &FrameOutput) {
         if out.reset == Some(ResetCause::StampBackwards) || self.segments.is_empty() {
             self.segments.push(Segment::default());
@@ -348,6 +353,9 @@ pub fn run(
     let mut first_log_ns: Option<u64> = None;
     let mut log_of_camera: BTreeMap<i64, u64> = BTreeMap::new();
 
+    let viz = crate::viz::Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
+    let mut logged_frames = 0u64;
+    let mut last_truth_logged: Option<i64> = None;
     let mut process = |pairs: Vec<Paired<Image, Image>>,
                        pipeline: &mut Pipeline,
                        writer: &mut BagWriter,
@@ -378,6 +386,19 @@ pub fn run(
                 writer.write(topics.tf, log_ns, &msgs.tf)?;
             }
             diagnostics.output(Duration::ZERO, out.step_time);
+            if let Some(viz) = &viz {
+                let mut log = crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
+                // Ground truth may follow the camera in the bag: log the newest pose read.
+                if let Some((stamp, pose)) = evaluation.latest_truth_pose() {
+                    if last_truth_logged != Some(stamp) {
+                        last_truth_logged = Some(stamp);
+                        log.ground_truth_pose = Some(pose);
+                    }
+                }
+                // Offline nothing is real-time: wait for room instead of dropping.
+                viz.log_waiting(log);
+                logged_frames += 1;
+            }
         }
         Ok(())
     };
@@ -456,6 +477,10 @@ pub fn run(
         &mut evaluation,
         &mut log_of_camera,
     )?;
+    if let Some(viz) = viz {
+        let stats = viz.finish().context("rerun")?;
+        tracing::info!("rerun: {} frames logged", stats.logged);
+    }
     let end_ns = bag.end_ns();
     let report = diagnostics.report(
         Time::from_nanos(end_ns as i64).unwrap_or_default(),

@@ -148,6 +148,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("max_nonfinite_flow", Double(0.25), true, "flow with a larger fraction of NaN/inf is rejected; less is repaired (set to zero)"),
         spec("diagnostics_period", Double(1.0), false, "seconds between /diagnostics messages"),
         spec("warn_interval", Double(10.0), false, "seconds between repeated warnings of one cause"),
+        spec("rerun", s("off"), false, "Rerun logging: off | save:PATH.rrd | connect[:URL] (built with the rerun feature)"),
     ]
 }
 
@@ -685,6 +686,8 @@ pub struct NodeParams {
     pub max_input_pixels: u64,
     pub diagnostics_period: f64,
     pub warn_interval: f64,
+    /// Where the Rerun log goes (`rerun` parameter).
+    pub rerun: crate::viz::RerunSink,
 }
 
 /// The parameters that may change while the node runs.
@@ -823,6 +826,10 @@ impl NodeParams {
             max_input_pixels: max_pixels as u64,
             diagnostics_period: period,
             warn_interval: non_negative(p, "warn_interval")?,
+            rerun: p
+                .str("rerun")
+                .parse()
+                .map_err(|e: crate::viz::VizError| invalid("rerun", e.to_string()))?,
         })
     }
 }

@@ -125,6 +125,32 @@ impl FrameLog {
     }
 }
 
+/// The log of a processed frame with its camera image (resized to the outputs' size, so
+/// the images share one pinhole) and a pinhole of the default 90 degree field of view.
+pub fn frame_log_with_camera(
+    out: &crate::pipeline::FrameOutput,
+    frame_index: u64,
+    camera: &scenefilter_msgs::sensor_msgs::Image,
+) -> FrameLog {
+    let size = out
+        .class_ids
+        .as_ref()
+        .map(|c| c.dimensions())
+        .or_else(|| out.depth.as_ref().map(|d| d.dimensions()));
+    let rgb = scenefilter_msgs::image::to_rgb8(camera).ok().map(|rgb| match size {
+        Some((w, h)) if (w, h) != rgb.dimensions() => {
+            image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle)
+        }
+        _ => rgb,
+    });
+    let mut log = FrameLog::from_output(out, frame_index, rgb.as_ref());
+    if let Some((w, h)) = size.or_else(|| rgb.as_ref().map(|r| r.dimensions())) {
+        let f = w as f64 / 2.0; // tan(45 degrees) = 1
+        log.camera = Some(Pinhole { fx: f, fy: f, cx: w as f64 / 2.0, cy: h as f64 / 2.0, width: w, height: h });
+    }
+    log
+}
+
 /// What the logging thread did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct VizStats {
@@ -169,6 +195,13 @@ impl Visualizer {
                 }
                 false
             }
+        }
+    }
+
+    /// Queues a frame, waiting for room (for offline runs, where nothing is real-time).
+    pub fn log_waiting(&self, frame: FrameLog) {
+        if self.queue.send(frame).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 

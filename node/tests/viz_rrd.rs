@@ -63,3 +63,24 @@ fn a_full_queue_drops_and_counts_instead_of_blocking() {
     assert_eq!(stats.logged, accepted);
     assert_eq!(stats.logged + stats.dropped, burst);
 }
+
+#[test]
+fn offline_run_writes_a_recording_with_every_entity() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures/carla");
+    let status = Command::new(env!("CARGO_BIN_EXE_carla_to_bag")).arg(fixture).arg(&bag).output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let rrd = dir.path().join("run.rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_perception_node"))
+        .args(["--bag", bag.to_str().unwrap(), "--out", dir.path().join("out").to_str().unwrap()])
+        .args(["--random-weights", "true", "--rerun", &format!("save:{}", rrd.display())])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let checker = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/python/check_rrd.py");
+    let check = Command::new("python3").args([checker, rrd.to_str().unwrap(), "3"]).output().unwrap();
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "check_rrd.py failed:\n{text}");
+    assert!(text.contains("ok /world/camera/segmentation: 3 rows"), "{text}");
+}
