@@ -115,8 +115,8 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("random_config", s("tiny"), false, "network for random_weights: tiny | seed"),
         spec("backend", s("default"), false, "compute backend; only the one compiled in (see --help) is available"),
         spec("threads", Int(0), false, "compute threads for the CPU backend (0: all cores)"),
-        spec("input_width", Int(512), false, "model input width (frames are resized to it)"),
-        spec("input_height", Int(256), false, "model input height"),
+        spec("input_width", Int(0), false, "model input width (frames are resized to it); 0: the width the weights were trained at (WEIGHTS.train.json beside them), else 512"),
+        spec("input_height", Int(0), false, "model input height; 0: the height the weights were trained at, else 256"),
         spec("camera_topic", s("/camera/image_raw"), false, "sensor_msgs/Image input: rgb8, bgr8, rgba8, bgra8"),
         spec("flow_topic", s("/camera/optical_flow"), false, "sensor_msgs/Image 32FC2 flow from the previous frame, pixels"),
         spec("camera_info_topic", s("/camera/camera_info"), false, "sensor_msgs/CameraInfo (optional)"),
@@ -726,6 +726,24 @@ fn non_negative(p: &ParamSet, name: &str) -> Result<f64, ParamError> {
     }
 }
 
+/// The (width, height) the weights at `weights` were trained at, from the training config
+/// `train` saves beside them (`NAME.train.json`: `width`, `height`), if there is one.
+pub fn trained_input_size(weights: &std::path::Path) -> Option<(usize, usize)> {
+    let text = std::fs::read_to_string(weights.with_extension("train.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let side = |k: &str| v.get(k)?.as_u64().filter(|n| (1..=8192).contains(n)).map(|n| n as usize);
+    Some((side("width")?, side("height")?))
+}
+
+/// An input side: the parameter when set, else what the weights were trained at, else
+/// `fallback`.
+fn input_side(p: &ParamSet, name: &str, trained: Option<usize>, fallback: usize) -> Result<usize, ParamError> {
+    if p.i64(name) == 0 {
+        return Ok(trained.unwrap_or(fallback));
+    }
+    positive_int(p, name, 8192)
+}
+
 fn positive_int(p: &ParamSet, name: &str, max: i64) -> Result<usize, ParamError> {
     let v = p.i64(name);
     if (1..=max).contains(&v) {
@@ -767,6 +785,10 @@ impl NodeParams {
                 shipped_weights()
             })
         };
+        let trained = match &weights {
+            WeightsSource::File(path) => trained_input_size(path),
+            WeightsSource::Random(_) => None,
+        };
         let runtime = RuntimeParams::from_set(p)?;
         let threads = p.i64("threads");
         if !(0..=1024).contains(&threads) {
@@ -790,8 +812,8 @@ impl NodeParams {
             weights,
             backend: p.str("backend"),
             threads: threads as usize,
-            input_width: positive_int(p, "input_width", 8192)?,
-            input_height: positive_int(p, "input_height", 8192)?,
+            input_width: input_side(p, "input_width", trained.map(|t| t.0), 512)?,
+            input_height: input_side(p, "input_height", trained.map(|t| t.1), 256)?,
             camera_topic: p.str("camera_topic"),
             flow_topic: p.str("flow_topic"),
             camera_info_topic: p.str("camera_info_topic"),

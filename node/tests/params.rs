@@ -114,7 +114,7 @@ other_node:
 robot:
   scenefilter:
     ros__parameters:
-      input_height: 64
+      input_height: 48
 "#,
     )
     .unwrap();
@@ -127,7 +127,7 @@ robot:
     assert_eq!(p.runtime.reset_gap, 3.0);
     assert_eq!(p.input_width, 256);
     assert_eq!(
-        p.input_height, 256,
+        p.input_height, 64, // the shipped weights' own size, not 48
         "the /robot/scenefilter block is for another namespace"
     );
     assert_eq!(p.camera_topic, "/front/image");
@@ -135,7 +135,7 @@ robot:
         .unwrap()
         .node_params()
         .unwrap();
-    assert_eq!(p.input_height, 64);
+    assert_eq!(p.input_height, 48);
     assert_eq!(p.camera_frame, "cam_wildcard");
 }
 
@@ -170,4 +170,12 @@ fn bad_parameters_are_named() {
     std::fs::write(&bad, "just: text\n").unwrap();
     assert!(err(&["--params-file", bad.to_str().unwrap()]).contains("ros__parameters"));
     assert!(err(&["--params-file", "/nonexistent.yaml"]).contains("/nonexistent.yaml"));
+}
+
+#[test]
+fn input_size_defaults_to_what_the_weights_were_trained_at() {
+    let shipped = scenefilter_node::params::shipped_weights();
+    assert_eq!(scenefilter_node::params::trained_input_size(&shipped), Some((128, 64)));
+    let missing = std::path::Path::new("/nonexistent/weights.bpk");
+    assert_eq!(scenefilter_node::params::trained_input_size(missing), None);
 }
