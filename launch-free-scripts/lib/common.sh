@@ -14,7 +14,8 @@ if [ "${SCENEFILTER_ALLOW_NETWORK:-0}" != 1 ]; then
     export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
     export ROS_LOCALHOST_ONLY=1
 fi
-export RUST_LOG="${RUST_LOG:-info}"
+# RustDDS reports routine shutdown steps as errors: keep it to real problems.
+export RUST_LOG="${RUST_LOG:-info,rustdds=off}"
 
 SF_PIDS=()
 

@@ -154,17 +154,19 @@ pub fn summarise(input: &Path, outputs: &Path, topics: &SummaryTopics) -> Result
             gt.push(t);
         }
     }
+    // The last report that saw frames (a report over an idle window has no latencies).
     let latency = diagnostics
         .values()
-        .last()
+        .rev()
         .map(|d| {
             d.status
                 .iter()
                 .flat_map(|s| s.values.iter())
                 .filter(|kv| kv.key.contains("latency"))
                 .map(|kv| (kv.key.clone(), kv.value.clone()))
-                .collect()
+                .collect::<Vec<_>>()
         })
+        .find(|kv| !kv.is_empty())
         .unwrap_or_default();
     Ok(RunSummary {
         input_frames: frames.len(),
