@@ -9,11 +9,11 @@ pub mod viz;
 
 // The perception node (issue 7).
 pub mod diagnostics;
+pub mod live;
+pub mod offline;
 pub mod outputs;
 pub mod params;
 pub mod pipeline;
 pub mod slot;
-pub mod sync;
-pub mod live;
-pub mod offline;
 pub mod summary;
+pub mod sync;

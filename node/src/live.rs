@@ -343,7 +343,11 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
                 inference_loop(&mut pipeline, &shared, &publishers, &frames, viz.as_ref());
                 if let Some(viz) = viz {
                     match viz.finish() {
-                        Ok(s) => tracing::info!("rerun: {} frames logged, {} dropped", s.logged, s.dropped),
+                        Ok(s) => tracing::info!(
+                            "rerun: {} frames logged, {} dropped",
+                            s.logged,
+                            s.dropped
+                        ),
                         Err(e) => tracing::warn!("rerun: {e}"),
                     }
                 }
@@ -593,9 +597,14 @@ fn inference_loop(
                 d.output(pair.received.elapsed(), out.step_time);
                 drop(d);
                 if let Some(viz) = viz {
-                    let mut log = crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
-                    log.scalars.push(("latency_ms".into(), pair.received.elapsed().as_secs_f64() * 1e3));
-                    log.scalars.push(("dropped_frames".into(), viz.dropped() as f64));
+                    let mut log =
+                        crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
+                    log.scalars.push((
+                        "latency_ms".into(),
+                        pair.received.elapsed().as_secs_f64() * 1e3,
+                    ));
+                    log.scalars
+                        .push(("dropped_frames".into(), viz.dropped() as f64));
                     viz.log(log);
                     logged_frames += 1;
                 }

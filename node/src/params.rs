@@ -731,13 +731,23 @@ fn non_negative(p: &ParamSet, name: &str) -> Result<f64, ParamError> {
 pub fn trained_input_size(weights: &std::path::Path) -> Option<(usize, usize)> {
     let text = std::fs::read_to_string(weights.with_extension("train.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let side = |k: &str| v.get(k)?.as_u64().filter(|n| (1..=8192).contains(n)).map(|n| n as usize);
+    let side = |k: &str| {
+        v.get(k)?
+            .as_u64()
+            .filter(|n| (1..=8192).contains(n))
+            .map(|n| n as usize)
+    };
     Some((side("width")?, side("height")?))
 }
 
 /// An input side: the parameter when set, else what the weights were trained at, else
 /// `fallback`.
-fn input_side(p: &ParamSet, name: &str, trained: Option<usize>, fallback: usize) -> Result<usize, ParamError> {
+fn input_side(
+    p: &ParamSet,
+    name: &str,
+    trained: Option<usize>,
+    fallback: usize,
+) -> Result<usize, ParamError> {
     if p.i64(name) == 0 {
         return Ok(trained.unwrap_or(fallback));
     }

@@ -64,7 +64,11 @@ pub enum SummaryError {
     #[error(transparent)]
     Bag(#[from] BagError),
     #[error("{topic} at stamp {stamp_ns} ns: {source}")]
-    Image { topic: String, stamp_ns: i64, source: ImageError },
+    Image {
+        topic: String,
+        stamp_ns: i64,
+        source: ImageError,
+    },
 }
 
 type Stamped<T> = BTreeMap<i64, T>;
@@ -106,27 +110,40 @@ fn sample_nearest<T: Copy>(truth: &[T], w: usize, h: usize, ow: usize, oh: usize
 }
 
 /// Scores the outputs recorded in `outputs` against the ground truth in `input`.
-pub fn summarise(input: &Path, outputs: &Path, topics: &SummaryTopics) -> Result<RunSummary, SummaryError> {
+pub fn summarise(
+    input: &Path,
+    outputs: &Path,
+    topics: &SummaryTopics,
+) -> Result<RunSummary, SummaryError> {
     let input = Bag::open(input)?;
     let outputs = Bag::open(outputs)?;
     let frames = read_topic::<Image>(&input, &topics.camera, image_stamp)?;
     let truth_seg = read_topic::<Image>(&input, &topics.truth_segmentation, image_stamp)?;
     let truth_depth = read_topic::<Image>(&input, &topics.truth_depth, image_stamp)?;
-    let truth_odom = read_topic::<Odometry>(&input, &topics.truth_odom, |o| o.header.stamp.to_nanos())?;
+    let truth_odom =
+        read_topic::<Odometry>(&input, &topics.truth_odom, |o| o.header.stamp.to_nanos())?;
     let seg = read_topic::<Image>(&outputs, &topics.segmentation, image_stamp)?;
     let depth = read_topic::<Image>(&outputs, &topics.depth, image_stamp)?;
     let odom = read_topic::<Odometry>(&outputs, &topics.odom, |o| o.header.stamp.to_nanos())?;
-    let diagnostics = read_topic::<DiagnosticArray>(&outputs, &topics.diagnostics, |d| d.header.stamp.to_nanos())?;
+    let diagnostics = read_topic::<DiagnosticArray>(&outputs, &topics.diagnostics, |d| {
+        d.header.stamp.to_nanos()
+    })?;
 
     let img_err = |topic: &str, stamp_ns: i64| {
         let topic = topic.to_owned();
-        move |source| SummaryError::Image { topic, stamp_ns, source }
+        move |source| SummaryError::Image {
+            topic,
+            stamp_ns,
+            source,
+        }
     };
 
     let mut confusion = ConfusionMatrix::new(NUM_CLASSES);
     let mut scored = 0usize;
     for (stamp, pred) in &seg {
-        let Some(truth) = truth_seg.get(stamp) else { continue };
+        let Some(truth) = truth_seg.get(stamp) else {
+            continue;
+        };
         let p = image::to_mono8(pred).map_err(img_err(&topics.segmentation, *stamp))?;
         let t = image::to_mono8(truth).map_err(img_err(&topics.truth_segmentation, *stamp))?;
         let (ow, oh) = (p.width() as usize, p.height() as usize);
@@ -137,7 +154,9 @@ pub fn summarise(input: &Path, outputs: &Path, topics: &SummaryTopics) -> Result
     let mut depth_acc = DepthAccumulator::new(1e-3, 1000.0);
     let mut depth_frames = 0usize;
     for (stamp, pred) in &depth {
-        let Some(truth) = truth_depth.get(stamp) else { continue };
+        let Some(truth) = truth_depth.get(stamp) else {
+            continue;
+        };
         let p = image::to_float1(pred).map_err(img_err(&topics.depth, *stamp))?;
         let t = image::to_float1(truth).map_err(img_err(&topics.truth_depth, *stamp))?;
         let (ow, oh) = (p.width() as usize, p.height() as usize);
@@ -148,7 +167,9 @@ pub fn summarise(input: &Path, outputs: &Path, topics: &SummaryTopics) -> Result
     let mut est = Vec::new();
     let mut gt = Vec::new();
     for (stamp, o) in &odom {
-        let (Some(t), Ok(e)) = (truth_odom.get(stamp), Isometry3::try_from(o)) else { continue };
+        let (Some(t), Ok(e)) = (truth_odom.get(stamp), Isometry3::try_from(o)) else {
+            continue;
+        };
         if let Ok(t) = Isometry3::try_from(t) {
             est.push(e);
             gt.push(t);
@@ -183,7 +204,8 @@ pub fn summarise(input: &Path, outputs: &Path, topics: &SummaryTopics) -> Result
 impl RunSummary {
     /// The summary as a two-column Markdown table.
     pub fn table(&self) -> String {
-        let f = |v: Option<f64>, digits: usize| v.map_or("n/a".to_owned(), |v| format!("{v:.digits$}"));
+        let f =
+            |v: Option<f64>, digits: usize| v.map_or("n/a".to_owned(), |v| format!("{v:.digits$}"));
         let mut rows = vec![
             ("frames in".to_owned(), self.input_frames.to_string()),
             ("frames out".to_owned(), self.output_frames.to_string()),
@@ -209,7 +231,7 @@ mod tests {
     #[test]
     fn nearest_sampling_halves_and_keeps() {
         let truth: Vec<u8> = (0..16).collect(); // 4x4
-        // Each output pixel takes the input pixel under its centre.
+                                                // Each output pixel takes the input pixel under its centre.
         assert_eq!(sample_nearest(&truth, 4, 4, 2, 2), vec![5, 7, 13, 15]);
         assert_eq!(sample_nearest(&truth, 4, 4, 4, 4), truth);
     }

@@ -37,7 +37,9 @@ pub enum RerunSink {
 pub enum VizError {
     #[error("--rerun {0:?}: expected off, save:PATH.rrd, connect or connect:URL")]
     BadSink(String),
-    #[error("--rerun: this binary was built without rerun support; rebuild with `--features rerun`")]
+    #[error(
+        "--rerun: this binary was built without rerun support; rebuild with `--features rerun`"
+    )]
     NotBuilt,
     #[error("rerun {sink:?}: {message}")]
     Rerun { sink: RerunSink, message: String },
@@ -106,17 +108,30 @@ pub struct FrameLog {
 impl FrameLog {
     /// The log of a frame the pipeline processed: its segmentation, depth and pose, the
     /// step time as `metrics/step_ms`; `rgb` is the camera frame it came from, if kept.
-    pub fn from_output(out: &crate::pipeline::FrameOutput, frame_index: u64, rgb: Option<&image::RgbImage>) -> Self {
-        let plane_u8 = |img: &image::GrayImage| Plane { width: img.width(), height: img.height(), data: img.as_raw().clone() };
+    pub fn from_output(
+        out: &crate::pipeline::FrameOutput,
+        frame_index: u64,
+        rgb: Option<&image::RgbImage>,
+    ) -> Self {
+        let plane_u8 = |img: &image::GrayImage| Plane {
+            width: img.width(),
+            height: img.height(),
+            data: img.as_raw().clone(),
+        };
         FrameLog {
             frame_index,
             stamp_ns: out.stamp_ns,
-            rgb: rgb.map(|img| Plane { width: img.width(), height: img.height(), data: img.as_raw().clone() }),
+            rgb: rgb.map(|img| Plane {
+                width: img.width(),
+                height: img.height(),
+                data: img.as_raw().clone(),
+            }),
             segmentation: out.class_ids.as_ref().map(plane_u8),
-            depth_m: out
-                .depth
-                .as_ref()
-                .map(|d| Plane { width: d.width(), height: d.height(), data: d.as_raw().clone() }),
+            depth_m: out.depth.as_ref().map(|d| Plane {
+                width: d.width(),
+                height: d.height(),
+                data: d.as_raw().clone(),
+            }),
             camera: None,
             pose: Some(out.pose),
             ground_truth_pose: None,
@@ -137,16 +152,25 @@ pub fn frame_log_with_camera(
         .as_ref()
         .map(|c| c.dimensions())
         .or_else(|| out.depth.as_ref().map(|d| d.dimensions()));
-    let rgb = scenefilter_msgs::image::to_rgb8(camera).ok().map(|rgb| match size {
-        Some((w, h)) if (w, h) != rgb.dimensions() => {
-            image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle)
-        }
-        _ => rgb,
-    });
+    let rgb = scenefilter_msgs::image::to_rgb8(camera)
+        .ok()
+        .map(|rgb| match size {
+            Some((w, h)) if (w, h) != rgb.dimensions() => {
+                image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle)
+            }
+            _ => rgb,
+        });
     let mut log = FrameLog::from_output(out, frame_index, rgb.as_ref());
     if let Some((w, h)) = size.or_else(|| rgb.as_ref().map(|r| r.dimensions())) {
         let f = w as f64 / 2.0; // tan(45 degrees) = 1
-        log.camera = Some(Pinhole { fx: f, fy: f, cx: w as f64 / 2.0, cy: h as f64 / 2.0, width: w, height: h });
+        log.camera = Some(Pinhole {
+            fx: f,
+            fy: f,
+            cx: w as f64 / 2.0,
+            cy: h as f64 / 2.0,
+            width: w,
+            height: h,
+        });
     }
     log
 }
@@ -168,7 +192,10 @@ pub struct Visualizer {
 
 impl Visualizer {
     /// Opens the sink and starts the logging thread; `Ok(None)` for [`RerunSink::Off`].
-    pub fn start(sink: &RerunSink, application_id: &'static str) -> Result<Option<Visualizer>, VizError> {
+    pub fn start(
+        sink: &RerunSink,
+        application_id: &'static str,
+    ) -> Result<Option<Visualizer>, VizError> {
         if *sink == RerunSink::Off {
             return Ok(None);
         }
@@ -177,8 +204,16 @@ impl Visualizer {
         let worker = std::thread::Builder::new()
             .name("rerun-log".into())
             .spawn(move || backend::run(recording, frames))
-            .map_err(|e| VizError::Rerun { sink: sink.clone(), message: e.to_string() })?;
-        Ok(Some(Visualizer { queue, dropped: Arc::default(), warned: AtomicBool::new(false), worker }))
+            .map_err(|e| VizError::Rerun {
+                sink: sink.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(Some(Visualizer {
+            queue,
+            dropped: Arc::default(),
+            warned: AtomicBool::new(false),
+            worker,
+        }))
     }
 
     /// Queues a frame; returns `false` (and counts a drop) when the queue is full.
@@ -214,10 +249,10 @@ impl Visualizer {
     pub fn finish(self) -> Result<VizStats, VizError> {
         let dropped = self.dropped();
         drop(self.queue);
-        let logged = self
-            .worker
-            .join()
-            .map_err(|_| VizError::Rerun { sink: RerunSink::Off, message: "logging thread panicked".into() })??;
+        let logged = self.worker.join().map_err(|_| VizError::Rerun {
+            sink: RerunSink::Off,
+            message: "logging thread panicked".into(),
+        })??;
         Ok(VizStats { logged, dropped })
     }
 }
@@ -237,22 +272,42 @@ mod backend {
     /// Trajectory points kept for the growing line strips (older ones are thinned out).
     const MAX_TRAJECTORY_POINTS: usize = 4096;
 
-    pub fn open(sink: &RerunSink, application_id: &'static str) -> Result<RecordingStream, VizError> {
+    pub fn open(
+        sink: &RerunSink,
+        application_id: &'static str,
+    ) -> Result<RecordingStream, VizError> {
         let builder = RecordingStreamBuilder::new(application_id);
         let rec = match sink {
             RerunSink::Off => unreachable!("Visualizer::start returns early for Off"),
             RerunSink::Save(path) => builder.save(path),
             RerunSink::Connect(url) => builder.connect_grpc_opts(url.clone()),
         };
-        let rec = rec.map_err(|e| VizError::Rerun { sink: sink.clone(), message: e.to_string() })?;
+        let rec = rec.map_err(|e| VizError::Rerun {
+            sink: sink.clone(),
+            message: e.to_string(),
+        })?;
         let classes: Vec<(u16, &str, Rgba32)> = CLASSES
             .iter()
-            .map(|c| (c.id as u16, c.name, Rgba32::from_rgb(c.color[0], c.color[1], c.color[2])))
+            .map(|c| {
+                (
+                    c.id as u16,
+                    c.name,
+                    Rgba32::from_rgb(c.color[0], c.color[1], c.color[2]),
+                )
+            })
             .collect();
-        let err = |e: rerun::RecordingStreamError| VizError::Rerun { sink: sink.clone(), message: e.to_string() };
-        rec.log_static("world/camera/segmentation", &AnnotationContext::new(classes)).map_err(err)?;
+        let err = |e: rerun::RecordingStreamError| VizError::Rerun {
+            sink: sink.clone(),
+            message: e.to_string(),
+        };
+        rec.log_static(
+            "world/camera/segmentation",
+            &AnnotationContext::new(classes),
+        )
+        .map_err(err)?;
         // REP-103: x forward, y left, z up.
-        rec.log_static("world", &rerun::ViewCoordinates::FLU()).map_err(err)?;
+        rec.log_static("world", &rerun::ViewCoordinates::FLU())
+            .map_err(err)?;
         Ok(rec)
     }
 
@@ -266,19 +321,30 @@ mod backend {
         let mut predicted: Vec<[f32; 3]> = Vec::new();
         let mut truth: Vec<[f32; 3]> = Vec::new();
         let mut logged = 0u64;
-        let err = |e: rerun::RecordingStreamError| VizError::Rerun { sink: RerunSink::Off, message: e.to_string() };
+        let err = |e: rerun::RecordingStreamError| VizError::Rerun {
+            sink: RerunSink::Off,
+            message: e.to_string(),
+        };
         for f in frames {
             rec.set_time_sequence("frame", f.frame_index as i64);
             rec.set_timestamp_nanos_since_epoch("ros_time", f.stamp_ns);
             if let Some(pose) = &f.pose {
                 let t = pose.translation.vector.cast::<f32>();
                 let q = pose.rotation;
-                let rotation = rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
-                rec.log("world/camera", &Transform3D::from_translation_rotation([t.x, t.y, t.z], rotation))
-                    .map_err(err)?;
+                let rotation =
+                    rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
+                rec.log(
+                    "world/camera",
+                    &Transform3D::from_translation_rotation([t.x, t.y, t.z], rotation),
+                )
+                .map_err(err)?;
                 predicted.push([t.x, t.y, t.z]);
                 thin(&mut predicted);
-                rec.log("world/trajectory/predicted", &LineStrips3D::new([predicted.clone()])).map_err(err)?;
+                rec.log(
+                    "world/trajectory/predicted",
+                    &LineStrips3D::new([predicted.clone()]),
+                )
+                .map_err(err)?;
             }
             if let Some(gt) = &f.ground_truth_pose {
                 let t = gt.translation.vector.cast::<f32>();
@@ -286,7 +352,8 @@ mod backend {
                 thin(&mut truth);
                 rec.log(
                     "world/trajectory/ground_truth",
-                    &LineStrips3D::new([truth.clone()]).with_colors([Rgba32::from_rgb(40, 200, 80)]),
+                    &LineStrips3D::new([truth.clone()])
+                        .with_colors([Rgba32::from_rgb(40, 200, 80)]),
                 )
                 .map_err(err)?;
             }
@@ -305,25 +372,43 @@ mod backend {
                 .map_err(err)?;
             }
             if let Some(rgb) = f.rgb {
-                rec.log("world/camera/image", &Image::from_rgb24(rgb.data, [rgb.width, rgb.height])).map_err(err)?;
+                rec.log(
+                    "world/camera/image",
+                    &Image::from_rgb24(rgb.data, [rgb.width, rgb.height]),
+                )
+                .map_err(err)?;
             }
             if let Some(seg) = f.segmentation {
-                let format = rerun::datatypes::ImageFormat::segmentation([seg.width, seg.height], ChannelDatatype::U8);
-                rec.log("world/camera/segmentation", &SegmentationImage::new(seg.data, format)).map_err(err)?;
+                let format = rerun::datatypes::ImageFormat::segmentation(
+                    [seg.width, seg.height],
+                    ChannelDatatype::U8,
+                );
+                rec.log(
+                    "world/camera/segmentation",
+                    &SegmentationImage::new(seg.data, format),
+                )
+                .map_err(err)?;
             }
             if let Some(depth) = f.depth_m {
                 let bytes: Vec<u8> = depth.data.iter().flat_map(|v| v.to_le_bytes()).collect();
-                let image =
-                    DepthImage::from_data_type_and_bytes(bytes, [depth.width, depth.height], ChannelDatatype::F32)
-                        .with_meter(1.0);
+                let image = DepthImage::from_data_type_and_bytes(
+                    bytes,
+                    [depth.width, depth.height],
+                    ChannelDatatype::F32,
+                )
+                .with_meter(1.0);
                 rec.log("world/camera/depth", &image).map_err(err)?;
             }
             for (name, value) in &f.scalars {
-                rec.log(format!("metrics/{name}"), &Scalars::single(*value)).map_err(err)?;
+                rec.log(format!("metrics/{name}"), &Scalars::single(*value))
+                    .map_err(err)?;
             }
             logged += 1;
         }
-        rec.flush_blocking().map_err(|e| VizError::Rerun { sink: RerunSink::Off, message: e.to_string() })?;
+        rec.flush_blocking().map_err(|e| VizError::Rerun {
+            sink: RerunSink::Off,
+            message: e.to_string(),
+        })?;
         Ok(logged)
     }
 }
@@ -352,10 +437,18 @@ mod tests {
     #[test]
     fn sinks_parse_like_the_command_line_says() {
         assert_eq!("off".parse::<RerunSink>().unwrap(), RerunSink::Off);
-        assert_eq!("save:out/run.rrd".parse::<RerunSink>().unwrap(), RerunSink::Save("out/run.rrd".into()));
-        assert_eq!("connect".parse::<RerunSink>().unwrap(), RerunSink::Connect(DEFAULT_VIEWER_URL.into()));
         assert_eq!(
-            "connect:rerun+http://127.0.0.1:9000/proxy".parse::<RerunSink>().unwrap(),
+            "save:out/run.rrd".parse::<RerunSink>().unwrap(),
+            RerunSink::Save("out/run.rrd".into())
+        );
+        assert_eq!(
+            "connect".parse::<RerunSink>().unwrap(),
+            RerunSink::Connect(DEFAULT_VIEWER_URL.into())
+        );
+        assert_eq!(
+            "connect:rerun+http://127.0.0.1:9000/proxy"
+                .parse::<RerunSink>()
+                .unwrap(),
             RerunSink::Connect("rerun+http://127.0.0.1:9000/proxy".into())
         );
         for bad in ["save:", "connect:", "file.rrd", "on"] {
@@ -366,6 +459,8 @@ mod tests {
 
     #[test]
     fn off_starts_nothing() {
-        assert!(Visualizer::start(&RerunSink::Off, "test").unwrap().is_none());
+        assert!(Visualizer::start(&RerunSink::Off, "test")
+            .unwrap()
+            .is_none());
     }
 }

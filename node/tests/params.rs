@@ -127,7 +127,8 @@ robot:
     assert_eq!(p.runtime.reset_gap, 3.0);
     assert_eq!(p.input_width, 256);
     assert_eq!(
-        p.input_height, 64, // the shipped weights' own size, not 48
+        p.input_height,
+        64, // the shipped weights' own size, not 48
         "the /robot/scenefilter block is for another namespace"
     );
     assert_eq!(p.camera_topic, "/front/image");
@@ -175,7 +176,10 @@ fn bad_parameters_are_named() {
 #[test]
 fn input_size_defaults_to_what_the_weights_were_trained_at() {
     let shipped = scenefilter_node::params::shipped_weights();
-    assert_eq!(scenefilter_node::params::trained_input_size(&shipped), Some((128, 64)));
+    assert_eq!(
+        scenefilter_node::params::trained_input_size(&shipped),
+        Some((128, 64))
+    );
     let missing = std::path::Path::new("/nonexistent/weights.bpk");
     assert_eq!(scenefilter_node::params::trained_input_size(missing), None);
 }

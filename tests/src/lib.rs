@@ -34,7 +34,10 @@ pub fn in_private_netns(test_path: &str) -> bool {
         .env("ROS_LOCALHOST_ONLY", "1")
         .status()
         .expect("cannot run `unshare -n` (needs root and util-linux)");
-    assert!(status.success(), "{test_path} failed inside its private network namespace: {status}");
+    assert!(
+        status.success(),
+        "{test_path} failed inside its private network namespace: {status}"
+    );
     false
 }
 

@@ -5,8 +5,8 @@
 use std::time::Duration;
 
 use futures::StreamExt;
-use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
 use ros2_client::qos::{History, WhenFull};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::image;
 use scenefilter_msgs::nav_msgs::Odometry;
@@ -24,7 +24,11 @@ fn image_and_odometry_over_loopback() {
     if !in_private_netns("image_and_odometry_over_loopback") {
         return;
     }
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .worker_threads(2)
+        .build()
+        .unwrap();
     rt.block_on(exchange());
 }
 
@@ -35,21 +39,47 @@ async fn exchange() {
 
     let ctx_a = loopback_context(71);
     let ctx_b = loopback_context(71);
-    let mut talker = ctx_a.new_node(NodeName::new("/sf_test", "talker").unwrap(), NodeOptions::new()).unwrap();
-    let mut listener = ctx_b.new_node(NodeName::new("/sf_test", "listener").unwrap(), NodeOptions::new()).unwrap();
+    let mut talker = ctx_a
+        .new_node(
+            NodeName::new("/sf_test", "talker").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
+    let mut listener = ctx_b
+        .new_node(
+            NodeName::new("/sf_test", "listener").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
     tokio::spawn(talker.spinner().unwrap().spin());
     tokio::spawn(listener.spinner().unwrap().spin());
 
     let image_name = Name::new("/camera", "image_raw").unwrap();
     let odom_name = Name::new("/", "odom").unwrap();
-    let img_topic_a = talker.create_topic(&image_name, type_name::<Image>(), &qos).unwrap();
-    let odom_topic_a = talker.create_topic(&odom_name, type_name::<Odometry>(), &qos).unwrap();
-    let img_topic_b = listener.create_topic(&image_name, type_name::<Image>(), &qos).unwrap();
-    let odom_topic_b = listener.create_topic(&odom_name, type_name::<Odometry>(), &qos).unwrap();
-    let img_pub = talker.create_publisher::<Image>(&img_topic_a, None).unwrap();
-    let odom_pub = talker.create_publisher::<Odometry>(&odom_topic_a, None).unwrap();
-    let img_sub = listener.create_subscription::<Image>(&img_topic_b, None).unwrap();
-    let odom_sub = listener.create_subscription::<Odometry>(&odom_topic_b, None).unwrap();
+    let img_topic_a = talker
+        .create_topic(&image_name, type_name::<Image>(), &qos)
+        .unwrap();
+    let odom_topic_a = talker
+        .create_topic(&odom_name, type_name::<Odometry>(), &qos)
+        .unwrap();
+    let img_topic_b = listener
+        .create_topic(&image_name, type_name::<Image>(), &qos)
+        .unwrap();
+    let odom_topic_b = listener
+        .create_topic(&odom_name, type_name::<Odometry>(), &qos)
+        .unwrap();
+    let img_pub = talker
+        .create_publisher::<Image>(&img_topic_a, None)
+        .unwrap();
+    let odom_pub = talker
+        .create_publisher::<Odometry>(&odom_topic_a, None)
+        .unwrap();
+    let img_sub = listener
+        .create_subscription::<Image>(&img_topic_b, None)
+        .unwrap();
+    let odom_sub = listener
+        .create_subscription::<Odometry>(&odom_topic_b, None)
+        .unwrap();
 
     tokio::time::timeout(Duration::from_secs(20), async {
         img_pub.wait_for_subscription(&talker).await;
@@ -59,17 +89,41 @@ async fn exchange() {
     .expect("discovery over loopback within 20 s");
 
     // A padded 60x48 rgb8 frame (180 bytes a row, step 192), so that step and data both travel.
-    let rgb = image::RgbImage::from_fn(60, 48, |x, y| image::Rgb([x as u8, y as u8, (x * y) as u8]));
+    let rgb =
+        image::RgbImage::from_fn(60, 48, |x, y| image::Rgb([x as u8, y as u8, (x * y) as u8]));
     let mut frame = image::encode(
-        Header::new(Time { sec: 1_700_000_000, nanosec: 42 }, "camera_optical_frame"),
+        Header::new(
+            Time {
+                sec: 1_700_000_000,
+                nanosec: 42,
+            },
+            "camera_optical_frame",
+        ),
         image::BufferRef::Rgb8(&rgb),
-        image::EncodeOptions { row_alignment: 16, ..image::EncodeOptions::new(image::Encoding::Rgb8) },
+        image::EncodeOptions {
+            row_alignment: 16,
+            ..image::EncodeOptions::new(image::Encoding::Rgb8)
+        },
     )
     .unwrap();
-    frame.data.iter_mut().enumerate().filter(|(i, _)| i % 192 >= 180).for_each(|(_, b)| *b = 0);
-    let pose = nalgebra::Isometry3::new(nalgebra::Vector3::new(1.0, -2.0, 0.5), nalgebra::Vector3::new(0.0, 0.0, 0.3));
+    frame
+        .data
+        .iter_mut()
+        .enumerate()
+        .filter(|(i, _)| i % 192 >= 180)
+        .for_each(|(_, b)| *b = 0);
+    let pose = nalgebra::Isometry3::new(
+        nalgebra::Vector3::new(1.0, -2.0, 0.5),
+        nalgebra::Vector3::new(0.0, 0.0, 0.3),
+    );
     let odom = Odometry::from_isometry(
-        Header::new(Time { sec: 1_700_000_000, nanosec: 42 }, "odom"),
+        Header::new(
+            Time {
+                sec: 1_700_000_000,
+                nanosec: 42,
+            },
+            "odom",
+        ),
         "camera_link",
         &pose,
         nalgebra::Vector3::new(2.0, 0.0, 0.0),
@@ -81,8 +135,12 @@ async fn exchange() {
 
     let mut img_stream = Box::pin(img_sub.async_stream());
     let mut odom_stream = Box::pin(odom_sub.async_stream());
-    let got_img = tokio::time::timeout(Duration::from_secs(10), img_stream.next()).await.expect("image within 10 s");
-    let got_odom = tokio::time::timeout(Duration::from_secs(10), odom_stream.next()).await.expect("odom within 10 s");
+    let got_img = tokio::time::timeout(Duration::from_secs(10), img_stream.next())
+        .await
+        .expect("image within 10 s");
+    let got_odom = tokio::time::timeout(Duration::from_secs(10), odom_stream.next())
+        .await
+        .expect("odom within 10 s");
     let (got_img, _) = got_img.unwrap().unwrap();
     let (got_odom, _) = got_odom.unwrap().unwrap();
     assert_eq!(got_img, frame);

@@ -56,7 +56,10 @@ struct Received {
 }
 
 fn now_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
 }
 
 /// Subscribes to `name` as `M` and forwards every sample, re-serialised (byte-identical to
@@ -77,7 +80,9 @@ fn subscribe<M: RosMessage + Send + Sync + 'static>(
     let t = node
         .create_topic(&ros_name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)
         .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
-    let sub = node.create_subscription::<M>(&t, None).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
+    let sub = node
+        .create_subscription::<M>(&t, None)
+        .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
     let name = name.to_owned();
     tokio::spawn(async move {
         let mut stream = Box::pin(sub.async_stream());
@@ -85,7 +90,15 @@ fn subscribe<M: RosMessage + Send + Sync + 'static>(
             match item {
                 Ok((msg, _)) => match scenefilter_msgs::to_cdr(&msg) {
                     Ok(cdr) => {
-                        if tx.send(Received { topic, log_time_ns: now_ns(), cdr }).await.is_err() {
+                        if tx
+                            .send(Received {
+                                topic,
+                                log_time_ns: now_ns(),
+                                cdr,
+                            })
+                            .await
+                            .is_err()
+                        {
                             break;
                         }
                     }
@@ -101,31 +114,46 @@ fn subscribe<M: RosMessage + Send + Sync + 'static>(
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let args = Args::parse();
 
     let qos = if !args.reliable {
-        QosProfile::subscription_default().reliability_best_effort().history(History::KeepLast { depth: 10 })
+        QosProfile::subscription_default()
+            .reliability_best_effort()
+            .history(History::KeepLast { depth: 10 })
     } else {
         QosProfile::subscription_default()
             .reliability_reliable(WhenFull::DEFAULT)
             .history(History::KeepLast { depth: 10 })
     };
-    let bag_qos = if !args.reliable { BagQos::sensor_data(10) } else { BagQos::reliable(10) };
+    let bag_qos = if !args.reliable {
+        BagQos::sensor_data(10)
+    } else {
+        BagQos::reliable(10)
+    };
 
     let writer = BagWriter::create(&args.output, WriterOptions::default())
         .with_context(|| format!("creating bag {}", args.output.display()))?;
     let writer = Arc::new(Mutex::new(Some(writer)));
     let context = RosEnv::from_env()?.context()?;
-    let mut node = start_node(&context, "/", &format!("bag_record_{}", std::process::id()), NodeOptions::new())?;
+    let mut node = start_node(
+        &context,
+        "/",
+        &format!("bag_record_{}", std::process::id()),
+        NodeOptions::new(),
+    )?;
     let (tx, mut rx) = mpsc::channel::<Received>(256);
 
     let mut names = Vec::new();
     for spec in &args.topics {
         let Some((name, ty)) = spec.split_once(':') else {
-            bail!("topic `{spec}`: expected NAME:TYPE, e.g. /scenefilter/odom:nav_msgs/msg/Odometry");
+            bail!(
+                "topic `{spec}`: expected NAME:TYPE, e.g. /scenefilter/odom:nav_msgs/msg/Odometry"
+            );
         };
         let ty = scenefilter_msgs::bag::decode::normalise_type_name(ty);
         let mut guard = writer.lock().await;
@@ -141,7 +169,16 @@ async fn main() -> Result<()> {
                 }
             };
         }
-        typed!(Image, CameraInfo, Odometry, PoseStamped, Path, TFMessage, DiagnosticArray, Clock);
+        typed!(
+            Image,
+            CameraInfo,
+            Odometry,
+            PoseStamped,
+            Path,
+            TFMessage,
+            DiagnosticArray,
+            Clock
+        );
         names.push(name.to_owned());
     }
     drop(tx);
@@ -149,7 +186,9 @@ async fn main() -> Result<()> {
     if args.announce_ready {
         println!("bag_record: subscribed to {}", names.join(", "));
     }
-    let deadline = args.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let deadline = args
+        .duration
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
     let mut written = 0u64;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
@@ -174,6 +213,10 @@ async fn main() -> Result<()> {
     }
     let w = writer.lock().await.take().expect("writer finished once");
     let meta = w.finish()?;
-    eprintln!("bag_record: wrote {written} messages to {} ({} topics)", args.output.display(), meta.topics_with_message_count.len());
+    eprintln!(
+        "bag_record: wrote {written} messages to {} ({} topics)",
+        args.output.display(),
+        meta.topics_with_message_count.len()
+    );
     Ok(())
 }

@@ -63,7 +63,13 @@ fn main() -> anyhow::Result<()> {
 
     let tmp = std::env::temp_dir().join(format!("bench_replay_{}", std::process::id()));
     let dir = tmp.join("bag");
-    let mut w = BagWriter::create(&dir, WriterOptions { compression, ..Default::default() })?;
+    let mut w = BagWriter::create(
+        &dir,
+        WriterOptions {
+            compression,
+            ..Default::default()
+        },
+    )?;
     let topic = w.add_topic_for::<Image>("/camera/image_raw", &[QosProfile::reliable(10)])?;
     let t0 = 1_700_000_000_000_000_000u64;
     let mut data = vec![0u8; 512 * 1024 * 3];
@@ -86,7 +92,11 @@ fn main() -> anyhow::Result<()> {
     }
     w.finish()?;
     let bag = Bag::open(&dir)?;
-    let size: u64 = bag.files().iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).sum();
+    let size: u64 = bag
+        .files()
+        .iter()
+        .map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0))
+        .sum();
 
     // 1. Reading alone.
     let start = Instant::now();
@@ -108,7 +118,10 @@ fn main() -> anyhow::Result<()> {
     );
 
     // 2. Replay as fast as possible to a subscriber here.
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let _guard = runtime.enter();
     let env = RosEnv {
         domain_id: args.domain,
@@ -116,16 +129,25 @@ fn main() -> anyhow::Result<()> {
     };
     let sub_ctx = env.context()?;
     let mut node = sub_ctx
-        .new_node(NodeName::new("/", "bench_listener")?, NodeOptions::new().enable_rosout(false))
+        .new_node(
+            NodeName::new("/", "bench_listener")?,
+            NodeOptions::new().enable_rosout(false),
+        )
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     runtime.spawn(node.spinner().map_err(|e| anyhow::anyhow!("{e:?}"))?.spin());
     let qos = ros2_client::QosProfile::subscription_default()
         .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
         .history(ros2_client::qos::History::KeepLast { depth: 10 });
     let t = node
-        .create_topic(&Name::parse("/camera/image_raw")?, MessageTypeName::new("sensor_msgs", "Image"), &qos)
+        .create_topic(
+            &Name::parse("/camera/image_raw")?,
+            MessageTypeName::new("sensor_msgs", "Image"),
+            &qos,
+        )
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let sub = node.create_subscription::<Image>(&t, Some(qos)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub = node
+        .create_subscription::<Image>(&t, Some(qos))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let received = Arc::new(AtomicU64::new(0));
     let last_rx = Arc::new(std::sync::Mutex::new(Instant::now()));
     {
@@ -149,10 +171,20 @@ fn main() -> anyhow::Result<()> {
         ..Default::default()
     };
     let start = Instant::now() + options.delay;
-    let summary = replay(&bag, &ctx, runtime.handle(), &options, ReplayControl::new(false))?;
+    let summary = replay(
+        &bag,
+        &ctx,
+        runtime.handle(),
+        &options,
+        ReplayControl::new(false),
+    )?;
     std::thread::sleep(Duration::from_millis(500));
     let got = received.load(Ordering::Relaxed);
-    let rx_s = last_rx.lock().unwrap().saturating_duration_since(start).as_secs_f64();
+    let rx_s = last_rx
+        .lock()
+        .unwrap()
+        .saturating_duration_since(start)
+        .as_secs_f64();
     println!(
         "replay: published {} msgs in {:.3} s: {:.0} msgs/s, {:.0} MB/s",
         summary.published,
