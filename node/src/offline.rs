@@ -130,6 +130,9 @@ struct Segment {
     truth: Vec<Isometry3<f64>>,
 }
 
+/// What the network made of one frame: class ids, depth, pose.
+type Prediction = (Option<GrayImage>, Option<Float1Image>, Isometry3<f64>);
+
 #[derive(Default)]
 struct Evaluation {
     confusion: Option<ConfusionMatrix>,
@@ -140,7 +143,7 @@ struct Evaluation {
     gt_seg: BTreeMap<i64, GrayImage>,
     gt_depth: BTreeMap<i64, Float1Image>,
     gt_odom: BTreeMap<i64, Isometry3<f64>>,
-    pred: BTreeMap<i64, (Option<GrayImage>, Option<Float1Image>, Isometry3<f64>)>,
+    pred: BTreeMap<i64, Prediction>,
     any_truth: bool,
 }
 
@@ -310,25 +313,25 @@ pub fn run(
     let topics = OutTopics {
         segmentation: writer.add_topic_for::<Image>(
             &cl.resolve_topic(&params.segmentation_topic),
-            &[image_qos.clone()],
+            std::slice::from_ref(&image_qos),
         )?,
         segmentation_color: writer.add_topic_for::<Image>(
             &cl.resolve_topic(&params.segmentation_color_topic),
-            &[image_qos.clone()],
+            std::slice::from_ref(&image_qos),
         )?,
         depth: writer
             .add_topic_for::<Image>(&cl.resolve_topic(&params.depth_topic), &[image_qos])?,
         pose: writer.add_topic_for::<PoseStamped>(
             &cl.resolve_topic(&params.pose_topic),
-            &[state_qos.clone()],
+            std::slice::from_ref(&state_qos),
         )?,
         odom: writer.add_topic_for::<Odometry>(
             &cl.resolve_topic(&params.odom_topic),
-            &[state_qos.clone()],
+            std::slice::from_ref(&state_qos),
         )?,
         tf: writer.add_topic_for::<TFMessage>(
             &cl.resolve_topic(&params.tf_topic),
-            &[state_qos.clone()],
+            std::slice::from_ref(&state_qos),
         )?,
         diagnostics: writer.add_topic_for::<DiagnosticArray>(
             &cl.resolve_topic(&params.diagnostics_topic),

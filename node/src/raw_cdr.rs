@@ -80,8 +80,10 @@ mod tests {
 
     #[test]
     fn serialises_to_exactly_the_recorded_body() {
-        let mut odom = Odometry::default();
-        odom.child_frame_id = "camera_link".into();
+        let mut odom = Odometry {
+            child_frame_id: "camera_link".into(),
+            ..Default::default()
+        };
         odom.pose.pose.position.x = 1.5;
         let img = Image {
             encoding: "rgb8".into(),

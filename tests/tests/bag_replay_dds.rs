@@ -197,11 +197,7 @@ fn replay_at(rate: f64, bag: &Bag, domain: u16) {
     for (arrived, log_time) in arrivals {
         let expected = Duration::from_secs_f64((log_time - T0) as f64 / 1e9 / rate);
         let actual = arrived.saturating_duration_since(t_first);
-        let error = if actual > expected {
-            actual - expected
-        } else {
-            expected - actual
-        };
+        let error = actual.abs_diff(expected);
         worst = worst.max(error);
     }
     eprintln!(

@@ -162,7 +162,7 @@ async fn main() -> Result<()> {
             ($($t:ty),*) => {
                 match ty.as_str() {
                     $(t if t == <$t>::type_name() => {
-                        let id = w.add_topic_for::<$t>(name, &[bag_qos.clone()])?;
+                        let id = w.add_topic_for::<$t>(name, std::slice::from_ref(&bag_qos))?;
                         subscribe::<$t>(&mut node, name, &qos, id, tx.clone())?;
                     })*
                     other => bail!("topic {name}: type {other} is not one bag_record knows"),
