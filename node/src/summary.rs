@@ -11,7 +11,7 @@ use std::path::Path;
 use nalgebra::Isometry3;
 use scenefilter_model::data::palette::NUM_CLASSES;
 use scenefilter_model::metrics::{ate, ConfusionMatrix, DepthAccumulator};
-use scenefilter_msgs::bag::{Bag, BagError};
+use scenefilter_msgs::bag::{Bag, BagError, ReadOptions};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::image::{self, ImageError};
 use scenefilter_msgs::nav_msgs::Odometry;
@@ -82,11 +82,13 @@ fn read_topic<T: scenefilter_msgs::RosMessage>(
     if bag.topic(topic).is_none() {
         return Ok(out);
     }
-    for msg in bag.read_all()? {
-        if msg.topic.name != topic {
-            continue;
-        }
-        let value: T = msg.decode()?;
+    // Read only this topic: the bag's images are not decoded once per topic.
+    let options = ReadOptions {
+        topics: Some(vec![topic.to_owned()]),
+        ..ReadOptions::default()
+    };
+    for msg in bag.messages(&options)? {
+        let value: T = msg?.decode()?;
         out.insert(stamp(&value), value);
     }
     Ok(out)
