@@ -2,6 +2,10 @@
 //! `tests/tests/`): locating fixtures, and keeping every DDS participant inside a private
 //! network namespace on loopback, as the project's network rule requires.
 
+pub mod bags;
+pub mod graph;
+pub mod procs;
+
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
 use std::process::Command;
