@@ -81,6 +81,8 @@ pub enum PickleError {
     Numpy(String),
     #[error("pickle nests deeper than {0} levels")]
     TooDeep(usize),
+    #[error("pickle expands to too many values (shared references repeated over and over)")]
+    TooLarge,
 }
 
 /// Intermediate objects: containers are shared so that memoised references see later appends
@@ -114,7 +116,25 @@ const MAX_DEPTH: usize = 256;
 /// Decodes one pickle.
 pub fn from_bytes(data: &[u8]) -> Result<Value, PickleError> {
     let root = Machine::new(data).run()?;
-    freeze(&root, 0)
+    // Memo references (`BINGET`) share objects, which the decoded tree copies: a few bytes
+    // of nested references can stand for 2^40 values. A pickle that is not shared decodes to
+    // at most about one value per input byte, so the budget is generous for real files.
+    let budget = std::cell::Cell::new(MIN_BUDGET + BUDGET_PER_BYTE * data.len());
+    freeze(&root, 0, &budget)
+}
+
+/// The values (nodes, array elements, string and bytes lengths) a decoded pickle may hold
+/// at least, and per input byte beyond that.
+const MIN_BUDGET: usize = 1 << 20;
+const BUDGET_PER_BYTE: usize = 4;
+
+fn spend(budget: &std::cell::Cell<usize>, n: usize) -> Result<(), PickleError> {
+    let left = budget.get();
+    if n > left {
+        return Err(PickleError::TooLarge);
+    }
+    budget.set(left - n);
+    Ok(())
 }
 
 struct Machine<'a> {
@@ -643,20 +663,27 @@ fn is_numpy_module(module: &str) -> bool {
     )
 }
 
-fn freeze(obj: &Obj, depth: usize) -> Result<Value, PickleError> {
+fn freeze(obj: &Obj, depth: usize, budget: &std::cell::Cell<usize>) -> Result<Value, PickleError> {
     if depth > MAX_DEPTH {
         return Err(PickleError::TooDeep(MAX_DEPTH));
     }
+    spend(budget, 1)?;
     let list = |items: &[Obj]| -> Result<Vec<Value>, PickleError> {
-        items.iter().map(|o| freeze(o, depth + 1)).collect()
+        items.iter().map(|o| freeze(o, depth + 1, budget)).collect()
     };
     Ok(match obj {
         Obj::None => Value::None,
         Obj::Bool(b) => Value::Bool(*b),
         Obj::Int(i) => Value::Int(*i),
         Obj::Float(f) => Value::Float(*f),
-        Obj::Str(s) => Value::Str(s.to_string()),
-        Obj::Bytes(b) => Value::Bytes(b.as_ref().clone()),
+        Obj::Str(s) => {
+            spend(budget, s.len())?;
+            Value::Str(s.to_string())
+        }
+        Obj::Bytes(b) => {
+            spend(budget, b.len())?;
+            Value::Bytes(b.as_ref().clone())
+        }
         Obj::List(l) => Value::List(list(&l.borrow())?),
         Obj::Tuple(t) => Value::Tuple(list(t)?),
         Obj::Set(s) => Value::Set(list(&s.borrow())?),
@@ -664,7 +691,7 @@ fn freeze(obj: &Obj, depth: usize) -> Result<Value, PickleError> {
             let d = d.borrow();
             let mut out = Vec::with_capacity(d.len());
             for (k, v) in d.iter() {
-                out.push((freeze(k, depth + 1)?, freeze(v, depth + 1)?));
+                out.push((freeze(k, depth + 1, budget)?, freeze(v, depth + 1, budget)?));
             }
             Value::Dict(out)
         }
@@ -676,17 +703,20 @@ fn freeze(obj: &Obj, depth: usize) -> Result<Value, PickleError> {
             let inst = inst.borrow();
             if is_numpy_module(&inst.module) {
                 if let Some(v) = numpy_value(&inst, depth)? {
+                    if let Value::Array(a) = &v {
+                        spend(budget, a.data.len())?;
+                    }
                     return Ok(v);
                 }
             }
             Value::Object {
                 module: inst.module.clone(),
                 name: inst.name.clone(),
-                args: Box::new(freeze(&inst.args, depth + 1)?),
+                args: Box::new(freeze(&inst.args, depth + 1, budget)?),
                 state: inst
                     .state
                     .as_ref()
-                    .map(|s| freeze(s, depth + 1))
+                    .map(|s| freeze(s, depth + 1, budget))
                     .transpose()?
                     .map(Box::new),
             }
