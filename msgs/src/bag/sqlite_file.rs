@@ -28,11 +28,33 @@ pub(crate) struct SqliteTopic {
 }
 
 pub(crate) fn open_read_only(path: &Path) -> Result<Connection, BagError> {
-    Connection::open_with_flags(
+    let conn = Connection::open_with_flags(
         path,
         OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
     )
-    .map_err(|e| BagError::sqlite(path, "open", e))
+    .map_err(|e| BagError::sqlite(path, "open", e))?;
+    // rosbag2 writes plain tables. A view under one of their names runs arbitrary SQL on
+    // every query (a recursive one never ends), so a file with one is not read.
+    let view: Option<String> = conn
+        .query_row(
+            "SELECT name FROM sqlite_master WHERE type = 'view' \
+             AND name IN ('topics', 'messages', 'message_definitions', 'metadata') LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
+        .map(Some)
+        .or_else(|e| match e {
+            rusqlite::Error::QueryReturnedNoRows => Ok(None),
+            e => Err(BagError::sqlite(path, "reading the schema", e)),
+        })?;
+    if let Some(name) = view {
+        return Err(BagError::Sqlite {
+            path: path.to_owned(),
+            context: format!("`{name}` is a view, not a table: not a rosbag2 file"),
+            source: rusqlite::Error::InvalidQuery,
+        });
+    }
+    Ok(conn)
 }
 
 /// The `topics` table (any schema version: missing columns read as empty).
