@@ -10,4 +10,5 @@ pub mod metrics;
 pub mod net;
 pub mod pose;
 pub mod train;
+pub mod viz;
 pub mod weights;
