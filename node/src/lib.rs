@@ -2,6 +2,7 @@
 //! replay over DDS, and the bag tools the binaries in `src/bin/` are built from.
 
 pub mod bag_tools;
+pub mod bag_view;
 pub mod raw_cdr;
 pub mod replay;
 pub mod ros_context;
@@ -9,6 +10,7 @@ pub mod viz;
 
 // The perception node (issue 7).
 pub mod diagnostics;
+pub mod ground_truth;
 pub mod live;
 pub mod offline;
 pub mod outputs;

@@ -12,38 +12,27 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use nalgebra::Isometry3;
-use scenefilter_model::data::{palette, resize, DepthMap};
-use scenefilter_model::metrics::{ate, ConfusionMatrix, DepthAccumulator};
 use scenefilter_msgs::bag::{
     Bag, BagWriter, OnError, QosProfile, ReadOptions, TopicId, WriterOptions,
 };
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
-use scenefilter_msgs::image::{self, Float1Image, GrayImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
 
 use crate::diagnostics::{Diagnostics, Sources};
+use crate::ground_truth::{bounded, Evaluator, FrameScores};
 use crate::live::sync_config;
 use crate::outputs::{self, Frames, ImageWants};
 use crate::params::{CommandLine, NodeParams};
-use crate::pipeline::{load_model, FrameOutput, Pipeline, PipelineConfig, ResetCause, Wants};
+use crate::pipeline::{load_model, Pipeline, PipelineConfig, Wants};
 use crate::slot::SlotCounters;
 use crate::sync::{Paired, Synchronizer};
 
-pub const GT_SEGMENTATION: &str = "/ground_truth/segmentation";
-pub const GT_DEPTH: &str = "/ground_truth/depth";
-pub const GT_ODOM: &str = "/ground_truth/odom";
-
-/// Depth range over which AbsRel is taken (metres; CARLA's far plane is 1000 m).
-pub const DEPTH_RANGE: (f64, f64) = (1e-3, 1000.0);
-
-/// Ground truth or predictions kept waiting for their partner, at most this many stamps.
-const MAX_UNMATCHED: usize = 64;
+pub use crate::ground_truth::{Metrics, DEPTH_RANGE, GT_DEPTH, GT_ODOM, GT_SEGMENTATION};
 
 /// What an offline run did.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -60,21 +49,6 @@ pub struct Summary {
     pub mean_step_ms: f64,
     pub metrics: Option<Metrics>,
     pub metrics_file: Option<PathBuf>,
-}
-
-/// Metrics against the bag's ground truth.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Metrics {
-    pub segmentation_frames: u64,
-    pub miou: Option<f64>,
-    pub mean_accuracy: Option<f64>,
-    pub pixel_accuracy: Option<f64>,
-    pub depth_frames: u64,
-    pub depth_abs_rel: Option<f64>,
-    pub depth_rmse_m: Option<f64>,
-    pub depth_delta1: Option<f64>,
-    pub pose_frames: u64,
-    pub ate_m: Option<f64>,
 }
 
 impl Summary {
@@ -121,162 +95,6 @@ struct OutTopics {
     odom: TopicId,
     tf: TopicId,
     diagnostics: TopicId,
-}
-
-/// One stream segment's trajectory (a reset that restarts the world starts another).
-#[derive(Default)]
-struct Segment {
-    estimated: Vec<Isometry3<f64>>,
-    truth: Vec<Isometry3<f64>>,
-}
-
-/// What the network made of one frame: class ids, depth, pose.
-type Prediction = (Option<GrayImage>, Option<Float1Image>, Isometry3<f64>);
-
-#[derive(Default)]
-struct Evaluation {
-    confusion: Option<ConfusionMatrix>,
-    seg_frames: u64,
-    depth: Option<DepthAccumulator>,
-    depth_frames: u64,
-    segments: Vec<Segment>,
-    gt_seg: BTreeMap<i64, GrayImage>,
-    gt_depth: BTreeMap<i64, Float1Image>,
-    gt_odom: BTreeMap<i64, Isometry3<f64>>,
-    pred: BTreeMap<i64, Prediction>,
-    any_truth: bool,
-}
-
-fn bounded<V>(map: &mut BTreeMap<i64, V>) {
-    while map.len() > MAX_UNMATCHED {
-        map.pop_first();
-    }
-}
-
-impl Evaluation {
-    /// The ground-truth pose of the latest stamp read so far.
-    fn latest_truth_pose(&self) -> Option<(i64, Isometry3<f64>)> {
-        self.gt_odom.last_key_value().map(|(s, p)| (*s, *p))
-    }
-
-    fn prediction(&mut self, out: &FrameOutput) {
-        if out.reset == Some(ResetCause::StampBackwards) || self.segments.is_empty() {
-            self.segments.push(Segment::default());
-        }
-        self.pred.insert(
-            out.stamp_ns,
-            (out.class_ids.clone(), out.depth.clone(), out.pose),
-        );
-        bounded(&mut self.pred);
-        self.match_stamp(out.stamp_ns);
-    }
-
-    fn match_stamp(&mut self, stamp: i64) {
-        let Some((ids, depth, pose)) = self.pred.get(&stamp) else {
-            return;
-        };
-        if let (Some(ids), Some(truth)) = (ids, self.gt_seg.remove(&stamp)) {
-            let pred = resize::nearest(
-                ids.as_raw(),
-                ids.width() as usize,
-                ids.height() as usize,
-                truth.width() as usize,
-                truth.height() as usize,
-            );
-            self.confusion
-                .get_or_insert_with(|| ConfusionMatrix::new(palette::NUM_CLASSES))
-                .add(truth.as_raw(), &pred, None);
-            self.seg_frames += 1;
-        }
-        if let (Some(d), Some(truth)) = (depth, self.gt_depth.remove(&stamp)) {
-            let pred = resize::depth_aware(
-                &DepthMap {
-                    width: d.width() as usize,
-                    height: d.height() as usize,
-                    data: d.as_raw().clone(),
-                },
-                truth.width() as usize,
-                truth.height() as usize,
-            );
-            self.depth
-                .get_or_insert_with(|| DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1))
-                .add(truth.as_raw(), &pred);
-            self.depth_frames += 1;
-        }
-        if let Some(truth) = self.gt_odom.remove(&stamp) {
-            if let Some(seg) = self.segments.last_mut() {
-                seg.estimated.push(*pose);
-                seg.truth.push(truth);
-            }
-        }
-        // The prediction stays (bounded) until the other ground-truth topics of its stamp came.
-    }
-
-    fn truth(&mut self, msg: &scenefilter_msgs::bag::BagMessage) -> anyhow::Result<()> {
-        let name = msg.topic.name.as_str();
-        let stamp;
-        match name {
-            GT_SEGMENTATION => {
-                let img: Image = msg.decode()?;
-                stamp = img.header.stamp.to_nanos();
-                let ids = image::to_mono8(&img).with_context(|| format!("{name} at {stamp} ns"))?;
-                self.gt_seg.insert(stamp, ids);
-                bounded(&mut self.gt_seg);
-            }
-            GT_DEPTH => {
-                let img: Image = msg.decode()?;
-                stamp = img.header.stamp.to_nanos();
-                let d = image::to_float1(&img).with_context(|| format!("{name} at {stamp} ns"))?;
-                self.gt_depth.insert(stamp, d);
-                bounded(&mut self.gt_depth);
-            }
-            GT_ODOM => {
-                let odom: Odometry = msg.decode()?;
-                stamp = odom.header.stamp.to_nanos();
-                let pose =
-                    Isometry3::try_from(&odom).with_context(|| format!("{name} at {stamp} ns"))?;
-                self.gt_odom.insert(stamp, pose);
-                bounded(&mut self.gt_odom);
-            }
-            _ => return Ok(()),
-        }
-        self.any_truth = true;
-        self.match_stamp(stamp);
-        Ok(())
-    }
-
-    fn finish(&self) -> Option<Metrics> {
-        if !self.any_truth {
-            return None;
-        }
-        let (mut sq_sum, mut n) = (0.0, 0usize);
-        for seg in &self.segments {
-            if seg.truth.is_empty() {
-                continue;
-            }
-            // Both trajectories relative to the segment's first matched pose.
-            let e0 = seg.estimated[0].inverse();
-            let t0 = seg.truth[0].inverse();
-            let est: Vec<_> = seg.estimated.iter().map(|p| e0 * p).collect();
-            let tru: Vec<_> = seg.truth.iter().map(|p| t0 * p).collect();
-            let e = ate(&est, &tru);
-            sq_sum += e * e * est.len() as f64;
-            n += est.len();
-        }
-        let depth = self.depth.as_ref().map(|d| d.finish());
-        Some(Metrics {
-            segmentation_frames: self.seg_frames,
-            miou: self.confusion.as_ref().map(|c| c.mean_iou()),
-            mean_accuracy: self.confusion.as_ref().map(|c| c.mean_accuracy()),
-            pixel_accuracy: self.confusion.as_ref().map(|c| c.pixel_accuracy()),
-            depth_frames: self.depth_frames,
-            depth_abs_rel: depth.map(|d| d.abs_rel),
-            depth_rmse_m: depth.map(|d| d.rmse),
-            depth_delta1: depth.map(|d| d.delta1),
-            pose_frames: n as u64,
-            ate_m: (n > 0).then(|| (sq_sum / n as f64).sqrt()),
-        })
-    }
 }
 
 /// Runs the pipeline over `input`, writing the outputs to the new bag directory `out`.
@@ -346,7 +164,7 @@ pub fn run(
         format!("{}: perception", cl.node_name),
         cl.fully_qualified_name(),
     );
-    let mut evaluation = Evaluation::default();
+    let mut evaluation = Evaluator::new();
     let mut step_total = Duration::ZERO;
     let period_ns = (params.diagnostics_period * 1e9) as u64;
     let mut next_report_ns: Option<u64> = None;
@@ -358,13 +176,29 @@ pub fn run(
 
     let viz = crate::viz::Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
     let mut logged_frames = 0u64;
-    let mut last_truth_logged: Option<i64> = None;
+    // Frame index of each logged stamp, for the per-frame scores that come later.
+    let mut frame_of_stamp: BTreeMap<i64, u64> = BTreeMap::new();
+    let log_scores = |viz: &Option<crate::viz::Visualizer>,
+                      frame_of_stamp: &BTreeMap<i64, u64>,
+                      scores: Option<FrameScores>| {
+        let (Some(viz), Some(scores)) = (viz, scores) else {
+            return;
+        };
+        viz.log_waiting(crate::viz::FrameLog {
+            frame_index: frame_of_stamp.get(&scores.stamp_ns).copied().unwrap_or(0),
+            stamp_ns: scores.stamp_ns,
+            scalars: scores.scalars(),
+            ground_truth_pose: scores.truth_pose,
+            ..Default::default()
+        });
+    };
     let mut process = |pairs: Vec<Paired<Image, Image>>,
                        pipeline: &mut Pipeline,
                        writer: &mut BagWriter,
                        diagnostics: &mut Diagnostics,
-                       evaluation: &mut Evaluation,
-                       log_of_camera: &mut BTreeMap<i64, u64>|
+                       evaluation: &mut Evaluator,
+                       log_of_camera: &mut BTreeMap<i64, u64>,
+                       frame_of_stamp: &mut BTreeMap<i64, u64>|
      -> anyhow::Result<()> {
         for pair in pairs {
             let log_ns = log_of_camera.remove(&pair.stamp_ns).unwrap_or(0);
@@ -372,7 +206,7 @@ pub fn run(
                 continue; // counted by the pipeline
             };
             step_total += out.step_time;
-            evaluation.prediction(&out);
+            let scores = evaluation.prediction(&out);
             let msgs = outputs::build(&out, &frames, ImageWants::ALL)?;
             if let Some(m) = &msgs.segmentation {
                 writer.write(topics.segmentation, log_ns, m)?;
@@ -391,15 +225,14 @@ pub fn run(
             diagnostics.output(Duration::ZERO, out.step_time);
             if let Some(viz) = &viz {
                 let mut log = crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
-                // Ground truth may follow the camera in the bag: log the newest pose read.
-                if let Some((stamp, pose)) = evaluation.latest_truth_pose() {
-                    if last_truth_logged != Some(stamp) {
-                        last_truth_logged = Some(stamp);
-                        log.ground_truth_pose = Some(pose);
-                    }
+                if let Some(scores) = &scores {
+                    log.scalars.extend(scores.scalars());
+                    log.ground_truth_pose = scores.truth_pose;
                 }
                 // Offline nothing is real-time: wait for room instead of dropping.
                 viz.log_waiting(log);
+                frame_of_stamp.insert(out.stamp_ns, logged_frames);
+                bounded(frame_of_stamp);
                 logged_frames += 1;
             }
         }
@@ -440,9 +273,10 @@ pub fn run(
                 sync.push_flow(stamp, img, now)
             }
         } else {
-            evaluation
-                .truth(&msg)
+            let scores = evaluation
+                .bag_message(&msg)
                 .with_context(|| format!("ground truth in {}", input.display()))?;
+            log_scores(&viz, &frame_of_stamp, scores);
             sync.poll(now)
         };
         process(
@@ -452,6 +286,7 @@ pub fn run(
             &mut diagnostics,
             &mut evaluation,
             &mut log_of_camera,
+            &mut frame_of_stamp,
         )?;
         let due = *next_report_ns.get_or_insert(msg.log_time_ns + period_ns);
         if msg.log_time_ns >= due {
@@ -479,6 +314,7 @@ pub fn run(
         &mut diagnostics,
         &mut evaluation,
         &mut log_of_camera,
+        &mut frame_of_stamp,
     )?;
     if let Some(viz) = viz {
         let stats = viz.finish().context("rerun")?;

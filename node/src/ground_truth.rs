@@ -1,0 +1,469 @@
+//! Scoring the node's outputs against ground truth, frame by frame and over a run: used by
+//! the offline mode (ground truth read from the bag) and the live node (ground truth
+//! subscribed, parameters `ground_truth_*_topic`).
+//!
+//! Ground truth (`/ground_truth/segmentation` mono8 class ids, `/ground_truth/depth` 32FC1
+//! metres, `/ground_truth/odom` nav_msgs/Odometry) and predictions are paired by header
+//! stamp, whichever comes first; each side waits (bounded, [`MAX_UNMATCHED`] stamps) for the
+//! other. Every match gives that frame's score ([`FrameScores`]: mIoU, AbsRel, position
+//! error) and adds to the run's totals ([`Evaluator::finish`]: mIoU, AbsRel, ATE).
+
+use std::collections::BTreeMap;
+
+use anyhow::Context as _;
+use nalgebra::Isometry3;
+use scenefilter_model::data::{palette, resize, DepthMap};
+use scenefilter_model::metrics::{ate, ConfusionMatrix, DepthAccumulator};
+use scenefilter_msgs::image::{self, Float1Image, GrayImage};
+use scenefilter_msgs::nav_msgs::Odometry;
+use scenefilter_msgs::sensor_msgs::Image;
+
+use crate::pipeline::{FrameOutput, ResetCause};
+
+pub const GT_SEGMENTATION: &str = "/ground_truth/segmentation";
+pub const GT_DEPTH: &str = "/ground_truth/depth";
+pub const GT_ODOM: &str = "/ground_truth/odom";
+
+/// Depth range over which AbsRel is taken (metres; CARLA's far plane is 1000 m).
+pub const DEPTH_RANGE: (f64, f64) = (1e-3, 1000.0);
+
+/// Ground truth or predictions kept waiting for their partner, at most this many stamps.
+pub const MAX_UNMATCHED: usize = 64;
+
+/// Which ground truth a message is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TruthKind {
+    Segmentation,
+    Depth,
+    Odom,
+}
+
+impl TruthKind {
+    /// The kind of a bag topic of the standard names, `None` for any other topic.
+    pub fn of_topic(name: &str) -> Option<Self> {
+        match name {
+            GT_SEGMENTATION => Some(TruthKind::Segmentation),
+            GT_DEPTH => Some(TruthKind::Depth),
+            GT_ODOM => Some(TruthKind::Odom),
+            _ => None,
+        }
+    }
+}
+
+/// Metrics against the ground truth over a run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Metrics {
+    pub segmentation_frames: u64,
+    pub miou: Option<f64>,
+    pub mean_accuracy: Option<f64>,
+    pub pixel_accuracy: Option<f64>,
+    pub depth_frames: u64,
+    pub depth_abs_rel: Option<f64>,
+    pub depth_rmse_m: Option<f64>,
+    pub depth_delta1: Option<f64>,
+    pub pose_frames: u64,
+    pub ate_m: Option<f64>,
+}
+
+/// One frame's score against its ground truth: one field per ground truth matched (a
+/// frame's ground-truth topics may match at different times).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrameScores {
+    pub stamp_ns: i64,
+    pub miou: Option<f64>,
+    pub abs_rel: Option<f64>,
+    /// Distance between the predicted and the true position, both relative to the first
+    /// matched pose of the stream segment (the per-frame term of ATE), metres.
+    pub position_error_m: Option<f64>,
+    /// The ground-truth pose matched (in the odom frame of the ground truth), with
+    /// `position_error_m`.
+    pub truth_pose: Option<Isometry3<f64>>,
+}
+
+impl FrameScores {
+    /// As Rerun scalars: `miou`, `abs_rel`, `position_error_m` (logged as `metrics/NAME`).
+    pub fn scalars(&self) -> Vec<(String, f64)> {
+        [
+            ("miou", self.miou),
+            ("abs_rel", self.abs_rel),
+            ("position_error_m", self.position_error_m),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k.to_owned(), v)))
+        .collect()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.miou.is_none() && self.abs_rel.is_none() && self.position_error_m.is_none()
+    }
+}
+
+/// One stream segment's trajectory (a reset that restarts the world starts another).
+#[derive(Default)]
+struct Segment {
+    estimated: Vec<Isometry3<f64>>,
+    truth: Vec<Isometry3<f64>>,
+}
+
+/// What the network made of one frame: class ids, depth, pose.
+type Prediction = (Option<GrayImage>, Option<Float1Image>, Isometry3<f64>);
+
+/// Pairs predictions with ground truth by stamp and scores them.
+#[derive(Default)]
+pub struct Evaluator {
+    confusion: Option<ConfusionMatrix>,
+    seg_frames: u64,
+    depth: Option<DepthAccumulator>,
+    depth_frames: u64,
+    segments: Vec<Segment>,
+    gt_seg: BTreeMap<i64, GrayImage>,
+    gt_depth: BTreeMap<i64, Float1Image>,
+    gt_odom: BTreeMap<i64, Isometry3<f64>>,
+    pred: BTreeMap<i64, Prediction>,
+    any_truth: bool,
+}
+
+/// Keeps at most [`MAX_UNMATCHED`] entries, dropping the oldest.
+pub fn bounded<V>(map: &mut BTreeMap<i64, V>) {
+    while map.len() > MAX_UNMATCHED {
+        map.pop_first();
+    }
+}
+
+impl Evaluator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether any ground truth came.
+    pub fn has_truth(&self) -> bool {
+        self.any_truth
+    }
+
+    /// A processed frame; scores it against ground truth already there.
+    pub fn prediction(&mut self, out: &FrameOutput) -> Option<FrameScores> {
+        if out.reset == Some(ResetCause::StampBackwards) || self.segments.is_empty() {
+            self.segments.push(Segment::default());
+        }
+        self.pred.insert(
+            out.stamp_ns,
+            (out.class_ids.clone(), out.depth.clone(), out.pose),
+        );
+        bounded(&mut self.pred);
+        self.match_stamp(out.stamp_ns)
+    }
+
+    /// A ground-truth image or odometry of `kind`; scores the prediction of its stamp if
+    /// that came already. Errors name the topic kind and stamp.
+    pub fn truth_image(
+        &mut self,
+        kind: TruthKind,
+        img: &Image,
+    ) -> anyhow::Result<Option<FrameScores>> {
+        let stamp = img.header.stamp.to_nanos();
+        match kind {
+            TruthKind::Segmentation => {
+                let ids = image::to_mono8(img)
+                    .with_context(|| format!("{GT_SEGMENTATION} at {stamp} ns"))?;
+                self.gt_seg.insert(stamp, ids);
+                bounded(&mut self.gt_seg);
+            }
+            TruthKind::Depth => {
+                let d =
+                    image::to_float1(img).with_context(|| format!("{GT_DEPTH} at {stamp} ns"))?;
+                self.gt_depth.insert(stamp, d);
+                bounded(&mut self.gt_depth);
+            }
+            TruthKind::Odom => anyhow::bail!("{GT_ODOM} is nav_msgs/Odometry, not an image"),
+        }
+        self.any_truth = true;
+        Ok(self.match_stamp(stamp))
+    }
+
+    /// A ground-truth odometry (the camera's pose in the odom frame).
+    pub fn truth_odom(&mut self, odom: &Odometry) -> anyhow::Result<Option<FrameScores>> {
+        let stamp = odom.header.stamp.to_nanos();
+        let pose = Isometry3::try_from(odom).with_context(|| format!("{GT_ODOM} at {stamp} ns"))?;
+        self.gt_odom.insert(stamp, pose);
+        bounded(&mut self.gt_odom);
+        self.any_truth = true;
+        Ok(self.match_stamp(stamp))
+    }
+
+    /// A bag message: ground truth when its topic is one of the standard names, else
+    /// ignored (`Ok(None)`).
+    pub fn bag_message(
+        &mut self,
+        msg: &scenefilter_msgs::bag::BagMessage,
+    ) -> anyhow::Result<Option<FrameScores>> {
+        match TruthKind::of_topic(&msg.topic.name) {
+            None => Ok(None),
+            Some(TruthKind::Odom) => self.truth_odom(&msg.decode()?),
+            Some(kind) => self.truth_image(kind, &msg.decode()?),
+        }
+    }
+
+    fn match_stamp(&mut self, stamp: i64) -> Option<FrameScores> {
+        let (ids, depth, pose) = self.pred.get(&stamp)?;
+        let mut scores = FrameScores {
+            stamp_ns: stamp,
+            ..Default::default()
+        };
+        if let (Some(ids), Some(truth)) = (ids, self.gt_seg.remove(&stamp)) {
+            let pred = resize::nearest(
+                ids.as_raw(),
+                ids.width() as usize,
+                ids.height() as usize,
+                truth.width() as usize,
+                truth.height() as usize,
+            );
+            let mut frame = ConfusionMatrix::new(palette::NUM_CLASSES);
+            frame.add(truth.as_raw(), &pred, None);
+            scores.miou = Some(frame.mean_iou());
+            self.confusion
+                .get_or_insert_with(|| ConfusionMatrix::new(palette::NUM_CLASSES))
+                .add(truth.as_raw(), &pred, None);
+            self.seg_frames += 1;
+        }
+        if let (Some(d), Some(truth)) = (depth, self.gt_depth.remove(&stamp)) {
+            let pred = resize::depth_aware(
+                &DepthMap {
+                    width: d.width() as usize,
+                    height: d.height() as usize,
+                    data: d.as_raw().clone(),
+                },
+                truth.width() as usize,
+                truth.height() as usize,
+            );
+            let mut frame = DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1);
+            frame.add(truth.as_raw(), &pred);
+            if frame.finish().count > 0 {
+                scores.abs_rel = Some(frame.finish().abs_rel);
+            }
+            self.depth
+                .get_or_insert_with(|| DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1))
+                .add(truth.as_raw(), &pred);
+            self.depth_frames += 1;
+        }
+        if let Some(truth) = self.gt_odom.remove(&stamp) {
+            if let Some(seg) = self.segments.last_mut() {
+                seg.estimated.push(*pose);
+                seg.truth.push(truth);
+                let e = seg.estimated[0].inverse() * pose;
+                let t = seg.truth[0].inverse() * truth;
+                scores.position_error_m =
+                    Some((e.translation.vector - t.translation.vector).norm());
+                scores.truth_pose = Some(truth);
+            }
+        }
+        // The prediction stays (bounded) until the other ground-truth topics of its stamp came.
+        (!scores.is_empty()).then_some(scores)
+    }
+
+    /// The run's metrics, `None` when no ground truth came.
+    pub fn finish(&self) -> Option<Metrics> {
+        if !self.any_truth {
+            return None;
+        }
+        let (mut sq_sum, mut n) = (0.0, 0usize);
+        for seg in &self.segments {
+            if seg.truth.is_empty() {
+                continue;
+            }
+            // Both trajectories relative to the segment's first matched pose.
+            let e0 = seg.estimated[0].inverse();
+            let t0 = seg.truth[0].inverse();
+            let est: Vec<_> = seg.estimated.iter().map(|p| e0 * p).collect();
+            let tru: Vec<_> = seg.truth.iter().map(|p| t0 * p).collect();
+            let e = ate(&est, &tru);
+            sq_sum += e * e * est.len() as f64;
+            n += est.len();
+        }
+        let depth = self.depth.as_ref().map(|d| d.finish());
+        Some(Metrics {
+            segmentation_frames: self.seg_frames,
+            miou: self.confusion.as_ref().map(|c| c.mean_iou()),
+            mean_accuracy: self.confusion.as_ref().map(|c| c.mean_accuracy()),
+            pixel_accuracy: self.confusion.as_ref().map(|c| c.pixel_accuracy()),
+            depth_frames: self.depth_frames,
+            depth_abs_rel: depth.map(|d| d.abs_rel),
+            depth_rmse_m: depth.map(|d| d.rmse),
+            depth_delta1: depth.map(|d| d.delta1),
+            pose_frames: n as u64,
+            ate_m: (n > 0).then(|| (sq_sum / n as f64).sqrt()),
+        })
+    }
+}
+
+/// The live node's ground truth: subscriptions to the `ground_truth_*_topic` parameters
+/// that are set (none by default), an [`Evaluator`] fed by them and by the inference
+/// thread, and the per-frame scores for the Rerun log.
+pub struct LiveTruth {
+    evaluator: std::sync::Mutex<Evaluator>,
+    /// Scores that came with late ground truth, waiting for the inference thread.
+    late: std::sync::Mutex<Vec<FrameScores>>,
+    /// Frame index of each recent logged stamp.
+    frames: std::sync::Mutex<BTreeMap<i64, u64>>,
+    images: Vec<(TruthKind, String, ros2_client::Subscription<Image>)>,
+    odom: Option<(String, ros2_client::Subscription<Odometry>)>,
+}
+
+impl LiveTruth {
+    /// Subscribes the ground-truth topics the parameters name (best effort, so any
+    /// publisher matches). With none named, [`LiveTruth::receive`] never returns and
+    /// [`LiveTruth::frame`] returns nothing.
+    pub fn subscribe(
+        node: &mut ros2_client::Node,
+        cl: &crate::params::CommandLine,
+        params: &crate::params::NodeParams,
+    ) -> anyhow::Result<LiveTruth> {
+        use ros2_client::qos::{Durability, History};
+        use scenefilter_msgs::RosMessage;
+        let qos = ros2_client::QosProfile::publisher_default()
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: 10 })
+            .reliability_best_effort();
+        let topic = |node: &mut ros2_client::Node, name: &str, package: &str, type_name: &str| {
+            let resolved = cl.resolve_topic(name);
+            let ros_name = ros2_client::Name::parse(&resolved)
+                .map_err(|e| anyhow::anyhow!("topic `{resolved}` (from `{name}`): {e:?}"))?;
+            let t = node
+                .create_topic(
+                    &ros_name,
+                    ros2_client::MessageTypeName::new(package, type_name),
+                    &qos,
+                )
+                .map_err(|e| anyhow::anyhow!("topic `{resolved}`: {e:?}"))?;
+            tracing::info!("ground truth from {resolved}");
+            anyhow::Ok((t, resolved))
+        };
+        let mut images = Vec::new();
+        for (kind, name) in [
+            (
+                TruthKind::Segmentation,
+                &params.ground_truth_segmentation_topic,
+            ),
+            (TruthKind::Depth, &params.ground_truth_depth_topic),
+        ] {
+            if name.is_empty() {
+                continue;
+            }
+            let (t, resolved) = topic(node, name, Image::PACKAGE, Image::NAME)?;
+            let sub = node
+                .create_subscription::<Image>(&t, None)
+                .map_err(|e| anyhow::anyhow!("subscribe {resolved}: {e:?}"))?;
+            images.push((kind, resolved, sub));
+        }
+        let odom = if params.ground_truth_odom_topic.is_empty() {
+            None
+        } else {
+            let (t, resolved) = topic(
+                node,
+                &params.ground_truth_odom_topic,
+                Odometry::PACKAGE,
+                Odometry::NAME,
+            )?;
+            let sub = node
+                .create_subscription::<Odometry>(&t, None)
+                .map_err(|e| anyhow::anyhow!("subscribe {resolved}: {e:?}"))?;
+            Some((resolved, sub))
+        };
+        Ok(LiveTruth {
+            evaluator: Default::default(),
+            late: Default::default(),
+            frames: Default::default(),
+            images,
+            odom,
+        })
+    }
+
+    /// Whether any ground-truth topic is subscribed.
+    pub fn is_on(&self) -> bool {
+        !self.images.is_empty() || self.odom.is_some()
+    }
+
+    fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+        m.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn late_scores(&self, scores: anyhow::Result<Option<FrameScores>>, warn: &mut bool) {
+        match scores {
+            Ok(Some(s)) => {
+                let mut late = Self::lock(&self.late);
+                late.push(s);
+                let excess = late.len().saturating_sub(MAX_UNMATCHED);
+                late.drain(..excess);
+            }
+            Ok(None) => {}
+            Err(e) => {
+                if !std::mem::replace(warn, true) {
+                    tracing::warn!("ground truth: {e:#} (further errors not reported)");
+                }
+            }
+        }
+    }
+
+    /// Receives the ground truth until the subscriptions end (never, with none).
+    pub async fn receive(&self) {
+        use futures::StreamExt;
+        let image_loops = self.images.iter().map(|(kind, _, sub)| async move {
+            let mut stream = std::pin::pin!(sub.async_stream());
+            let mut warned = false;
+            while let Some(item) = stream.next().await {
+                if let Ok((img, _)) = item {
+                    let scores = Self::lock(&self.evaluator).truth_image(*kind, &img);
+                    self.late_scores(scores, &mut warned);
+                }
+            }
+        });
+        let odom_loop = async {
+            let Some((_, sub)) = &self.odom else {
+                return futures::future::pending::<()>().await;
+            };
+            let mut stream = std::pin::pin!(sub.async_stream());
+            let mut warned = false;
+            while let Some(item) = stream.next().await {
+                if let Ok((odom, _)) = item {
+                    let scores = Self::lock(&self.evaluator).truth_odom(&odom);
+                    self.late_scores(scores, &mut warned);
+                }
+            }
+            futures::future::pending::<()>().await
+        };
+        let images = async {
+            futures::future::join_all(image_loops).await;
+            futures::future::pending::<()>().await
+        };
+        futures::future::join(images, odom_loop).await;
+    }
+
+    /// A processed frame (logged to Rerun as `frame_index`): scores it and returns the
+    /// scores that are ready, as scalar-only Rerun frames (this frame's, and earlier
+    /// frames' whose ground truth came late). Nothing when no topic is subscribed.
+    pub fn frame(&self, out: &FrameOutput, frame_index: u64) -> Vec<crate::viz::FrameLog> {
+        if !self.is_on() {
+            return Vec::new();
+        }
+        let now = Self::lock(&self.evaluator).prediction(out);
+        let mut frames = Self::lock(&self.frames);
+        frames.insert(out.stamp_ns, frame_index);
+        bounded(&mut frames);
+        let mut scores = std::mem::take(&mut *Self::lock(&self.late));
+        scores.extend(now);
+        scores
+            .into_iter()
+            .map(|s| crate::viz::FrameLog {
+                frame_index: frames.get(&s.stamp_ns).copied().unwrap_or(frame_index),
+                stamp_ns: s.stamp_ns,
+                scalars: s.scalars(),
+                ground_truth_pose: s.truth_pose,
+                ..Default::default()
+            })
+            .collect()
+    }
+
+    /// The run's metrics so far, `None` without ground truth.
+    pub fn metrics(&self) -> Option<Metrics> {
+        Self::lock(&self.evaluator).finish()
+    }
+}
