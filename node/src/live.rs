@@ -244,6 +244,10 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     let reset_sub = node
         .create_subscription::<Empty>(&reset_topic, None)
         .map_err(|e| anyhow::anyhow!("subscribe {reset_name}: {e:?}"))?;
+    // Optional ground truth (ground_truth_*_topic): per-frame scores in the Rerun log.
+    let truth = Arc::new(crate::ground_truth::LiveTruth::subscribe(
+        &mut node, &cl, &params,
+    )?);
 
     let publisher = |node: &mut Node, name: &str, tn: MessageTypeName, q: &QosProfile| {
         let (t, resolved) = topic(node, name, tn, q)?;
@@ -337,10 +341,18 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     let inference = {
         let shared = shared.clone();
         let publishers = publishers.clone();
+        let truth = truth.clone();
         std::thread::Builder::new()
             .name("inference".into())
             .spawn(move || {
-                inference_loop(&mut pipeline, &shared, &publishers, &frames, viz.as_ref());
+                inference_loop(
+                    &mut pipeline,
+                    &shared,
+                    &publishers,
+                    &frames,
+                    viz.as_ref(),
+                    &truth,
+                );
                 if let Some(viz) = viz {
                     match viz.finish() {
                         Ok(s) => tracing::info!(
@@ -459,6 +471,7 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         _ = flow_loop => tracing::warn!("flow stream ended"),
         _ = info_loop => {},
         _ = reset_loop => {},
+        _ = truth.receive() => {},
         _ = housekeeping => {},
         signal = shutdown_signal() => tracing::info!("{signal}: finishing the frame in flight"),
     }
@@ -470,6 +483,9 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     publish_diagnostics(&shared, &node, &diag_pub);
     let outputs = lock(&shared.diagnostics).outputs_total();
     tracing::info!("{fqn} stopped after {outputs} frames");
+    if let Some(m) = truth.metrics() {
+        tracing::info!("against ground truth: {}", serde_json::to_string(&m)?);
+    }
     Ok(())
 }
 
@@ -525,6 +541,7 @@ fn inference_loop(
     publishers: &Publishers,
     frames: &Frames,
     viz: Option<&crate::viz::Visualizer>,
+    truth: &crate::ground_truth::LiveTruth,
 ) {
     let mut generation = 0;
     let mut logged_frames = 0u64;
@@ -596,6 +613,7 @@ fn inference_loop(
                 }
                 d.output(pair.received.elapsed(), out.step_time);
                 drop(d);
+                let scores = truth.frame(&out, logged_frames);
                 if let Some(viz) = viz {
                     let mut log =
                         crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
@@ -606,6 +624,9 @@ fn inference_loop(
                     log.scalars
                         .push(("dropped_frames".into(), viz.dropped() as f64));
                     viz.log(log);
+                    scores.into_iter().for_each(|s| {
+                        viz.log(s);
+                    });
                     logged_frames += 1;
                 }
             }

@@ -149,6 +149,9 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("diagnostics_period", Double(1.0), false, "seconds between /diagnostics messages"),
         spec("warn_interval", Double(10.0), false, "seconds between repeated warnings of one cause"),
         spec("rerun", s("off"), false, "Rerun logging: off | save:PATH.rrd | connect[:URL] (built with the rerun feature)"),
+        spec("ground_truth_segmentation_topic", s(""), false, "optional mono8 ground-truth class ids, paired by stamp: per-frame mIoU in the Rerun log; empty: off"),
+        spec("ground_truth_depth_topic", s(""), false, "optional 32FC1 ground-truth depth (m): per-frame AbsRel; empty: off"),
+        spec("ground_truth_odom_topic", s(""), false, "optional nav_msgs/Odometry ground-truth camera pose: per-frame position error; empty: off"),
     ]
 }
 
@@ -688,6 +691,10 @@ pub struct NodeParams {
     pub warn_interval: f64,
     /// Where the Rerun log goes (`rerun` parameter).
     pub rerun: crate::viz::RerunSink,
+    /// Optional ground-truth topics (empty: not subscribed), see `crate::ground_truth`.
+    pub ground_truth_segmentation_topic: String,
+    pub ground_truth_depth_topic: String,
+    pub ground_truth_odom_topic: String,
 }
 
 /// The parameters that may change while the node runs.
@@ -862,6 +869,9 @@ impl NodeParams {
                 .str("rerun")
                 .parse()
                 .map_err(|e: crate::viz::VizError| invalid("rerun", e.to_string()))?,
+            ground_truth_segmentation_topic: p.str("ground_truth_segmentation_topic"),
+            ground_truth_depth_topic: p.str("ground_truth_depth_topic"),
+            ground_truth_odom_topic: p.str("ground_truth_odom_topic"),
         })
     }
 }
