@@ -73,6 +73,19 @@ pub struct ReplayOptions {
     pub progress: bool,
     /// A message published later than this after its due time counts as late.
     pub late_threshold: Duration,
+    /// Sees every message just before it is published (`bag_replay --rerun`); it must
+    /// not block.
+    pub tap: Option<Tap>,
+}
+
+/// A look at each replayed message, on the replay thread.
+#[derive(Clone)]
+pub struct Tap(pub Arc<dyn Fn(&BagMessage) + Send + Sync>);
+
+impl std::fmt::Debug for Tap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Tap")
+    }
 }
 
 impl Default for ReplayOptions {
@@ -95,6 +108,7 @@ impl Default for ReplayOptions {
             node_name: "bag_replay".into(),
             progress: true,
             late_threshold: Duration::from_millis(10),
+            tap: None,
         }
     }
 }
@@ -656,6 +670,9 @@ fn play(
         let Some(out) = outs.get_mut(&message.topic.name) else {
             continue;
         };
+        if let Some(tap) = &options.tap {
+            (tap.0)(&message);
+        }
         let bytes = message.data.len() as u64;
         pass_last = pass_last.max(message.log_time_ns);
         match RawCdrBody::from_sample_vec(message.data) {

@@ -5,18 +5,27 @@
 //! bag_replay BAG [--rate 2] [--loop] [--clock [HZ]] [--topics /a /b] [--remap /a:=/b] ...
 //! bag_replay --info BAG
 //! bag_replay --echo /ground_truth/odom BAG [--json] [--full]
+//! bag_replay BAG --rerun save:bag.rrd [--no-publish]    # look at it in Rerun
 //! ```
+//!
+//! `--rerun` logs the camera image, the ground-truth segmentation, depth and trajectory and
+//! the camera pose (scenefilter_node::bag_view) alongside the replay, never slowing it (a
+//! bounded queue; skipped messages are counted); with `--no-publish` it reads the bag into
+//! Rerun as fast as it can and starts no DDS at all.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context as _};
 use clap::Parser;
 use scenefilter_msgs::bag::{Bag, OnError};
 use scenefilter_node::bag_tools;
-use scenefilter_node::replay::{parse_qos_overrides, replay, ReplayControl, ReplayOptions};
+use scenefilter_node::bag_view::{view_bag, ReplayTap};
+use scenefilter_node::replay::{parse_qos_overrides, replay, ReplayControl, ReplayOptions, Tap};
 use scenefilter_node::ros_context::RosEnv;
+use scenefilter_node::viz::RerunSink;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -91,6 +100,14 @@ struct Args {
     /// No progress lines.
     #[arg(short, long)]
     quiet: bool,
+    /// Log the bag to Rerun: `save:PATH.rrd`, `connect[:URL]` (a running viewer) or `off`:
+    /// the camera image, ground-truth segmentation, depth and trajectory, the camera pose.
+    /// Needs a build with `--features scenefilter-node/rerun`.
+    #[arg(long, default_value = "off", value_name = "SINK")]
+    rerun: RerunSink,
+    /// With --rerun: only log, publish nothing (no DDS), as fast as the bag reads.
+    #[arg(long, requires = "rerun")]
+    no_publish: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -119,6 +136,20 @@ fn main() -> anyhow::Result<()> {
             bail!("{flag} must be a non-negative number of seconds, not {v}");
         }
         Ok(Duration::from_secs_f64(v))
+    };
+    if args.no_publish {
+        if args.rerun == RerunSink::Off {
+            bail!("--no-publish needs --rerun save:PATH.rrd or connect[:URL]");
+        }
+        let offset = seconds(args.start_offset, "--start-offset")?;
+        let start = bag.start_ns().saturating_add(offset.as_nanos() as u64);
+        let stats = view_bag(&bag, &args.rerun, Some(start))?;
+        eprintln!("[bag_replay] {stats}");
+        return Ok(());
+    }
+    let tap = match args.rerun {
+        RerunSink::Off => None,
+        ref sink => Some(Arc::new(ReplayTap::start(&bag, sink)?)),
     };
     let mut remap = Vec::new();
     for r in &args.remap {
@@ -158,6 +189,11 @@ fn main() -> anyhow::Result<()> {
         node_namespace: "/".into(),
         node_name: args.node_name.clone(),
         progress: !args.quiet,
+        tap: tap.clone().map(|t| {
+            Tap(Arc::new(move |m: &scenefilter_msgs::bag::BagMessage| {
+                t.offer(m);
+            }))
+        }),
         ..Default::default()
     };
 
@@ -207,7 +243,14 @@ fn main() -> anyhow::Result<()> {
             ""
         }
     );
-    let summary = replay(&bag, &context, runtime.handle(), &options, control)?;
-    eprint!("[bag_replay] {summary}");
+    let summary = replay(&bag, &context, runtime.handle(), &options, control);
+    drop(options); // the replay's handle on the tap
+    if let Some(tap) = tap {
+        match Arc::try_unwrap(tap) {
+            Ok(tap) => eprintln!("[bag_replay] {}", tap.finish()?),
+            Err(_) => eprintln!("[bag_replay] rerun: the log was not flushed"),
+        }
+    }
+    eprint!("[bag_replay] {}", summary?);
     Ok(())
 }
