@@ -520,6 +520,9 @@ pub struct EvalOptions {
     pub workers: usize,
     /// Which clip the picture grid shows.
     pub grid_clip: usize,
+    /// Where the Rerun log of the streamed first sequence goes (off by default): images,
+    /// segmentation and depth (predicted and true), both trajectories, per-frame metrics.
+    pub rerun: crate::viz::RerunSink,
 }
 
 impl EvalOptions {
@@ -547,6 +550,7 @@ impl EvalOptions {
             batch_size: 1,
             workers: 2,
             grid_clip: 0,
+            rerun: crate::viz::RerunSink::Off,
         }
     }
 }
@@ -786,6 +790,7 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
         &options.out.join("trajectory.png"),
         &device,
         &transform,
+        &options.rerun,
     )?;
 
     let report = Report {
@@ -849,6 +854,7 @@ fn sequence_trajectory(
     path: &Path,
     device: &Device,
     transform: &Option<ClipTransform>,
+    rerun: &crate::viz::RerunSink,
 ) -> Result<Option<SequenceTrajectory>> {
     let Some(seq) = dataset.sequences.first() else {
         return Ok(None);
@@ -874,6 +880,7 @@ fn sequence_trajectory(
     let out = model.forward_sequence(batch.frames, batch.flows)?;
     let pred = predictions(&out).remove(0);
     let estimated = compose_trajectory(&pred.motion);
+    log_sequence(rerun, &clip, &pred, &estimated)?;
     let r = rpe(&estimated, &clip.poses);
     let zero = vec![nalgebra::Isometry3::identity(); clip.poses.len()];
     let top = |poses: &[nalgebra::Isometry3<f64>]| -> Vec<(f64, f64)> {
@@ -913,6 +920,114 @@ fn sequence_trajectory(
         rpe_rot_deg: r.rotation_rmse.to_degrees(),
         zero_motion_ate_m: ate(&zero, &clip.poses),
     }))
+}
+
+/// Frames of the streamed sequence a second apart on `ros_time` at this rate (the dataset
+/// has no clock; CARLA records at 10 Hz).
+const LOG_FPS: f64 = 10.0;
+
+/// One frame's metrics against its truth: mIoU, AbsRel and the position error (metres,
+/// both trajectories anchored at the sequence's first frame).
+pub fn frame_metrics(
+    truth_ids: &[u8],
+    pred_ids: &[u8],
+    truth_depth: &[f32],
+    pred_depth: &[f32],
+    truth_pose: &nalgebra::Isometry3<f64>,
+    pose: &nalgebra::Isometry3<f64>,
+) -> [(&'static str, Option<f64>); 3] {
+    let mut c = ConfusionMatrix::new(NUM_CLASSES);
+    c.add(truth_ids, pred_ids, None);
+    let mut d = DepthAccumulator::new(DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M);
+    d.add(truth_depth, pred_depth);
+    let depth = d.finish();
+    [
+        ("miou", Some(c.mean_iou())),
+        ("abs_rel", (depth.count > 0).then_some(depth.abs_rel)),
+        (
+            "position_error_m",
+            Some((pose.translation.vector - truth_pose.translation.vector).norm()),
+        ),
+    ]
+}
+
+/// Logs a streamed clip to Rerun (nothing for [`crate::viz::RerunSink::Off`]).
+fn log_sequence(
+    sink: &crate::viz::RerunSink,
+    clip: &Clip,
+    pred: &ClipPrediction,
+    estimated: &[nalgebra::Isometry3<f64>],
+) -> Result<()> {
+    use crate::viz::{FrameLog, Pinhole, Plane, Visualizer};
+    let viz_err = |e: crate::viz::VizError| TrainError::Plot {
+        path: PathBuf::from("--rerun"),
+        reason: e.to_string(),
+    };
+    let Some(viz) = Visualizer::start(sink, "scenefilter_evaluate").map_err(viz_err)? else {
+        return Ok(());
+    };
+    let (h, w) = (clip.height, clip.width);
+    let n = h * w;
+    let plane = |data| Plane {
+        width: w as u32,
+        height: h as u32,
+        data,
+    };
+    let k = &clip.intrinsics;
+    let camera = Pinhole {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        width: k.width as u32,
+        height: k.height as u32,
+    }
+    .scaled_to(w as u32, h as u32);
+    for f in 0..clip.frames {
+        let px = f * n..(f + 1) * n;
+        let rgb: Vec<u8> = (0..n)
+            .flat_map(|i| {
+                (0..3).map(move |c| {
+                    (clip.images[f * 3 * n + c * n + i].clamp(0.0, 1.0) * 255.0).round() as u8
+                })
+            })
+            .collect();
+        let metrics = frame_metrics(
+            &clip.class_ids[px.clone()],
+            &pred.class_ids[px.clone()],
+            &clip.depth_m[px.clone()],
+            &pred.depth_m[px.clone()],
+            &clip.poses[f],
+            &estimated[f],
+        );
+        viz.log_waiting(FrameLog {
+            frame_index: f as u64,
+            stamp_ns: (f as f64 / LOG_FPS * 1e9) as i64,
+            rgb: Some(plane(rgb)),
+            segmentation: Some(plane(pred.class_ids[px.clone()].to_vec())),
+            depth_m: Some(Plane {
+                width: w as u32,
+                height: h as u32,
+                data: pred.depth_m[px.clone()].to_vec(),
+            }),
+            ground_truth_segmentation: Some(plane(clip.class_ids[px.clone()].to_vec())),
+            ground_truth_depth_m: Some(Plane {
+                width: w as u32,
+                height: h as u32,
+                data: clip.depth_m[px].to_vec(),
+            }),
+            camera: Some(camera),
+            pose: Some(estimated[f]),
+            ground_truth_pose: Some(clip.poses[f]),
+            scalars: metrics
+                .iter()
+                .filter_map(|(k, v)| v.map(|v| (k.to_string(), v)))
+                .collect(),
+        });
+    }
+    let stats = viz.finish().map_err(viz_err)?;
+    tracing::info!("rerun: {} frames of {} logged", stats.logged, clip.key);
+    Ok(())
 }
 
 /// Depth as grey levels on a log scale shared by truth and prediction (near is bright).

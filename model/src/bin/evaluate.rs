@@ -5,6 +5,9 @@
 //! ```
 //! The weights default to the shipped ones (`model/weights/scenefilter_default.bpk`). DIR
 //! receives `report.json`, `per_class_iou.md`, `trajectory.png` and `grid.png`.
+//! `--rerun save:PATH.rrd` (or `connect[:URL]`) also logs the streamed first sequence to
+//! Rerun: input, predicted and true segmentation and depth, both trajectories, per-frame
+//! mIoU, AbsRel and position error (a build with `--features scenefilter-model/rerun`).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -64,9 +67,19 @@ struct Cli {
     /// The clip shown in grid.png.
     #[arg(long, default_value_t = 0)]
     grid_clip: usize,
+    /// Rerun log of the first sequence: off, save:PATH.rrd, connect or connect:URL.
+    #[arg(long, default_value = "off", value_name = "SINK")]
+    rerun: scenefilter_model::viz::RerunSink,
 }
 
 fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "warn,scenefilter_model=info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     let split = match cli.split {
         SplitArg::Train => Split::Train,
@@ -87,6 +100,7 @@ fn main() -> Result<()> {
         batch_size: cli.batch_size,
         workers: cli.workers,
         grid_clip: cli.grid_clip,
+        rerun: cli.rerun.clone(),
         ..EvalOptions::new(&cli.data, split, &weights, &cli.out)
     };
     let bar = indicatif::ProgressBar::new(0);
