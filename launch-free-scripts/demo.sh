@@ -74,17 +74,23 @@ rm -rf "$OUT"
 mkdir -p "$OUT"
 if [ -z "$DATASET" ]; then
     echo "== generating $SEQUENCES sequence(s) of $FRAMES frames at ${HEIGHT}x${WIDTH} (test town 10)"
-    "$SF_BIN/synth" --out "$OUT/data" --towns 10 --sequences "$SEQUENCES" --frames "$FRAMES" \
+    sf_run "$SF_BIN/synth" --out "$OUT/data" --towns 10 --sequences "$SEQUENCES" --frames "$FRAMES" \
         --height "$HEIGHT" --width "$WIDTH" --seed 2026
     DATASET="$OUT/data"
     TOWNS=10
 fi
 echo "== converting $DATASET (towns $TOWNS) to a bag"
-"$SF_BIN/carla_to_bag" "$DATASET" "$OUT/input_bag" --towns "$TOWNS" \
+sf_run "$SF_BIN/carla_to_bag" "$DATASET" "$OUT/input_bag" --towns "$TOWNS" \
     --sequences "0-$((SEQUENCES - 1))" --frames "$FRAMES" --fps 10
 
+# The node pairs the replayed ground truth with its outputs: per-frame mIoU, AbsRel and
+# position error in the Rerun log.
 NODE_ARGS=()
 if [ "$RERUN" = 1 ]; then NODE_ARGS+=(--rerun "save:$OUT/demo.rrd"); fi
+NODE_ARGS+=(--ros-args
+    -p ground_truth_segmentation_topic:=/ground_truth/segmentation
+    -p ground_truth_depth_topic:=/ground_truth/depth
+    -p ground_truth_odom_topic:=/ground_truth/odom)
 echo "== starting perception_node and bag_record"
 sf_spawn "$SF_BIN/perception_node" "${NODE_ARGS[@]}"
 NODE_PID="${SF_PIDS[-1]}"
@@ -97,15 +103,16 @@ sf_spawn "$SF_BIN/bag_record" --output "$OUT/outputs" \
 RECORD_PID="${SF_PIDS[-1]}"
 
 echo "== replaying the bag at rate $RATE"
-"$SF_BIN/bag_replay" "$OUT/input_bag" --rate "$RATE" --wait-for-subscribers 120 \
-    --topics /camera/image_raw /camera/optical_flow /camera/camera_info
+sf_run "$SF_BIN/bag_replay" "$OUT/input_bag" --rate "$RATE" --wait-for-subscribers 120 --quiet \
+    --topics /camera/image_raw /camera/optical_flow /camera/camera_info \
+    /ground_truth/segmentation /ground_truth/depth /ground_truth/odom
 
 # Let the last frames through the model, then stop the node (it finishes the frame in
 # flight and flushes) and the recorder (it closes the bag).
-sleep 3
+sf_run sleep 3
 kill -INT "$NODE_PID" 2>/dev/null || true
 wait "$NODE_PID" 2>/dev/null || true
-sleep 1
+sf_run sleep 1
 kill -INT "$RECORD_PID" 2>/dev/null || true
 wait "$RECORD_PID" 2>/dev/null || true
 SF_PIDS=()

@@ -2,11 +2,16 @@
 # binaries, and cleaning up every process a script started.
 #
 # Sourced, not run. Sets: SF_ROOT, SF_BIN (the folder of the built binaries), and
-# functions sf_build, sf_spawn, sf_cleanup.
+# functions sf_build, sf_spawn, sf_run, sf_cleanup.
+#
+# SF_BIN=DIR uses the binaries in DIR; SF_NO_BUILD=1 skips building (the binaries must be
+# there already: what the Rust test of the scripts does, under a running `cargo test`).
 
 SF_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 SF_PROFILE="${SF_PROFILE:-dev}"
-if [ "$SF_PROFILE" = dev ]; then SF_BIN="$SF_ROOT/target/debug"; else SF_BIN="$SF_ROOT/target/$SF_PROFILE"; fi
+if [ -z "${SF_BIN:-}" ]; then
+    if [ "$SF_PROFILE" = dev ]; then SF_BIN="$SF_ROOT/target/debug"; else SF_BIN="$SF_ROOT/target/$SF_PROFILE"; fi
+fi
 
 # Keep DDS on loopback unless the user asks otherwise (SCENEFILTER_ALLOW_NETWORK=1).
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-0}"
@@ -21,6 +26,13 @@ SF_PIDS=()
 
 # sf_build BIN... : builds the named binaries of the workspace (features from SF_FEATURES).
 sf_build() {
+    if [ "${SF_NO_BUILD:-0}" = 1 ]; then
+        local b
+        for b in "$@"; do
+            [ -x "$SF_BIN/$b" ] || { echo "SF_NO_BUILD=1 but $SF_BIN/$b is not built" >&2; return 1; }
+        done
+        return 0
+    fi
     local args=()
     for b in "$@"; do args+=(--bin "$b"); done
     # Inside a private namespace only loopback is reachable: build from what is fetched.
@@ -34,9 +46,25 @@ sf_spawn() {
     SF_PIDS+=("$!")
 }
 
+# sf_run CMD... : runs CMD to its end like a foreground command, but as a background job
+# the shell waits for, so a SIGINT or SIGTERM to the script is handled at once (the trap
+# runs, sf_cleanup stops CMD) instead of after CMD ends. Returns CMD's exit status.
+sf_run() {
+    "$@" &
+    local pid=$!
+    SF_PIDS+=("$pid")
+    local rc=0
+    wait "$pid" || rc=$?
+    local kept=() p
+    for p in "${SF_PIDS[@]}"; do [ "$p" = "$pid" ] || kept+=("$p"); done
+    SF_PIDS=("${kept[@]}")
+    return "$rc"
+}
+
 # sf_cleanup: stops every process started with sf_spawn (SIGINT, then SIGTERM, then SIGKILL).
 sf_cleanup() {
     local pid
+    [ "${#SF_PIDS[@]}" -gt 0 ] || return 0
     for pid in "${SF_PIDS[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
     for _ in 1 2 3 4 5 6 7 8 9 10; do
         local alive=0
