@@ -1,8 +1,11 @@
 //! The `.rrd` that [`scenefilter_node::viz::Visualizer`] writes holds the entities and
 //! component types the README promises, as read back by an independent reader: the
-//! `rerun-sdk` Python package of the same minor version (tests/python/check_rrd.py).
+//! `rerun-sdk` Python package of the same minor version (tests/python/check_rrd.py): a
+//! recording written directly, an offline node run, `bag_replay --rerun` and
+//! `evaluate --rerun`.
 #![cfg(feature = "rerun")]
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nalgebra::{Isometry3, Vector3};
@@ -36,6 +39,16 @@ fn saved_recording_holds_every_entity() {
                 height: h,
                 data: vec![5.0 + i as f32; (w * h) as usize],
             }),
+            ground_truth_segmentation: Some(Plane {
+                width: w,
+                height: h,
+                data: (0..w * h).map(|p| ((p + i as u32) % 22) as u8).collect(),
+            }),
+            ground_truth_depth_m: Some(Plane {
+                width: w,
+                height: h,
+                data: vec![6.0; (w * h) as usize],
+            }),
             camera: Some(Pinhole {
                 fx: 8.0,
                 fy: 8.0,
@@ -52,6 +65,9 @@ fn saved_recording_holds_every_entity() {
             scalars: vec![
                 ("latency_ms".into(), 10.0 + i as f64),
                 ("dropped".into(), 0.0),
+                ("miou".into(), 0.5),
+                ("abs_rel".into(), 0.1),
+                ("position_error_m".into(), 0.1 * i as f64),
             ],
         };
         // The queue holds a few frames; wait for room rather than count drops here.
@@ -69,6 +85,8 @@ fn saved_recording_holds_every_entity() {
             path.to_str().unwrap(),
             &frames.to_string(),
             "--ground-truth",
+            "--ground-truth-images",
+            "--ground-truth-scalars",
         ])
         .output()
         .expect("python3 (with rerun-sdk==0.36.*, see tests/requirements.txt)");
@@ -79,6 +97,11 @@ fn saved_recording_holds_every_entity() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(text.contains("ok /world/camera/depth: 6 rows"), "{text}");
+    assert!(
+        text.contains("ok /world/camera/ground_truth/segmentation: 6 rows"),
+        "{text}"
+    );
+    assert!(text.contains("ok pinhole [(16.0, 8.0)]"), "{text}");
 }
 
 #[test]
@@ -116,18 +139,7 @@ fn a_full_queue_drops_and_counts_instead_of_blocking() {
 #[test]
 fn offline_run_writes_a_recording_with_every_entity() {
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("bag");
-    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures/carla");
-    let status = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
-        .arg(fixture)
-        .arg(&bag)
-        .output()
-        .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    let bag = fixture_bag(dir.path());
     let rrd = dir.path().join("run.rrd");
     let out = Command::new(env!("CARGO_BIN_EXE_perception_node"))
         .args([
@@ -149,15 +161,135 @@ fn offline_run_writes_a_recording_with_every_entity() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let checker = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/python/check_rrd.py");
-    let check = Command::new("python3")
-        .args([checker, rrd.to_str().unwrap(), "3"])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&check.stdout);
-    assert!(check.status.success(), "check_rrd.py failed:\n{text}");
+    let text = check_rrd(&rrd, 3, &["--ground-truth", "--ground-truth-scalars"]);
     assert!(
         text.contains("ok /world/camera/segmentation: 3 rows"),
+        "{text}"
+    );
+    assert!(text.contains("ok /metrics/miou: 3 values"), "{text}");
+}
+
+/// Runs tests/python/check_rrd.py on `rrd`; returns its report, failing the test on a
+/// failed check.
+fn check_rrd(rrd: &Path, min_frames: usize, flags: &[&str]) -> String {
+    let checker = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/python/check_rrd.py");
+    let check = Command::new("python3")
+        .arg(checker)
+        .arg(rrd)
+        .arg(min_frames.to_string())
+        .args(flags)
+        .output()
+        .expect("python3 (with rerun-sdk==0.36.*, see tests/requirements.txt)");
+    let text = String::from_utf8_lossy(&check.stdout).into_owned();
+    assert!(
+        check.status.success(),
+        "check_rrd.py {} failed:\n{text}\n{}",
+        rrd.display(),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    text
+}
+
+fn fixture_bag(dir: &Path) -> PathBuf {
+    let bag = dir.join("bag");
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures/carla");
+    let out = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
+        .arg(fixture)
+        .arg(&bag)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    bag
+}
+
+#[test]
+fn bag_replay_logs_a_bag_without_dds() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = fixture_bag(dir.path());
+    let rrd = dir.path().join("bag.rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_bag_replay"))
+        .arg(&bag)
+        .args([
+            "--rerun",
+            &format!("save:{}", rrd.display()),
+            "--no-publish",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("rerun: 3 frames logged"), "{err}");
+    let text = check_rrd(
+        &rrd,
+        3,
+        &["--no-prediction", "--ground-truth", "--ground-truth-images"],
+    );
+    assert!(
+        text.contains("ok /world/camera/ground_truth/depth: 3 rows"),
+        "{text}"
+    );
+    // The pinhole is the bag's camera_info, at the image's size.
+    assert!(text.contains("ok pinhole"), "{text}");
+}
+
+#[test]
+fn evaluate_logs_its_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    let bins = Path::new(env!("CARGO_BIN_EXE_perception_node"))
+        .parent()
+        .unwrap();
+    let data = dir.path().join("data");
+    let synth = Command::new(bins.join("synth"))
+        .arg("--out")
+        .arg(&data)
+        .args(["--towns", "10", "--sequences", "1", "--frames", "6"])
+        .args(["--height", "64", "--width", "128", "--seed", "3"])
+        .output()
+        .expect("synth (built by a --workspace build)");
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+    let rrd = dir.path().join("eval.rrd");
+    let out = Command::new(bins.join("evaluate"))
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("eval"))
+        .args([
+            "--split",
+            "test",
+            "--clip-frames",
+            "3",
+            "--clip-stride",
+            "3",
+        ])
+        .args(["--stats-clips", "1", "--workers", "1"])
+        .args(["--rerun", &format!("save:{}", rrd.display())])
+        .output()
+        .expect("evaluate (built by a --workspace build)");
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = check_rrd(
+        &rrd,
+        6,
+        &[
+            "--ground-truth",
+            "--ground-truth-images",
+            "--ground-truth-scalars",
+        ],
+    );
+    assert!(
+        text.contains("ok /world/trajectory/predicted: 6 rows"),
         "{text}"
     );
 }
