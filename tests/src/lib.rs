@@ -32,7 +32,15 @@ pub fn in_private_netns(test_path: &str) -> bool {
     let status = Command::new("unshare")
         .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
         .arg(&exe)
-        .args([test_path, "--exact", "--nocapture", "--test-threads=1"])
+        // --include-ignored: an ignored test that the caller asked for (`--ignored`) must
+        // run inside too, not be filtered out there and pass vacuously.
+        .args([
+            test_path,
+            "--exact",
+            "--nocapture",
+            "--test-threads=1",
+            "--include-ignored",
+        ])
         .env(NETNS_MARKER, "1")
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .env("ROS_LOCALHOST_ONLY", "1")
