@@ -205,7 +205,11 @@ fn soak_20000_frames() {
     if !in_private_netns("soak_20000_frames") {
         return;
     }
-    const FRAMES: usize = 20_000;
+    // SOAK_FRAMES=N runs a longer soak (the README quotes one of 100,000).
+    let frames: usize = std::env::var("SOAK_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20_000);
     const DOMAIN: u16 = 123;
     // Reduced resolution: 64x32 frames into the tiny network.
     let (w, h) = (64, 32);
@@ -224,7 +228,7 @@ fn soak_20000_frames() {
     let mut lost = 0usize;
     // One frame at a time: the next goes out when the previous one's output came (or 2 s).
     // Stamps advance 100 ms a frame (a 10 Hz camera, replayed as fast as the node runs).
-    for i in 1..=FRAMES {
+    for i in 1..=frames {
         let ms = 1000 + i as i64 * 100;
         probe.send(ms, w, h);
         let t = Instant::now();
@@ -245,8 +249,8 @@ fn soak_20000_frames() {
     let lat: Vec<f64> = probe.rx().latencies_s.clone();
     let d = probe.wait_diag(LONG, "a final report", |_| true);
     assert!(
-        lat.len() >= FRAMES - 10,
-        "{} latencies for {FRAMES} frames",
+        lat.len() >= frames - 10,
+        "{} latencies for {frames} frames",
         lat.len()
     );
     let first = &lat[1..1001];
@@ -255,12 +259,15 @@ fn soak_20000_frames() {
     let (pf, pl) = (pct(first), pct(last));
     let s1 = stats[1].1;
     let sn = stats.last().unwrap().1;
+    // Memory that rises while the allocator and RustDDS's bounded caches warm up, then
+    // stays, is not a leak; a leak keeps rising: the second half of the run must be flat.
+    let half = stats[stats.len() / 2].1;
     println!(
-        "soak: {FRAMES} frames {w}x{h} in {wall:.0} s ({:.0}/s), {} outputs, {lost} lost; \
+        "soak: {frames} frames {w}x{h} in {wall:.0} s ({:.0}/s), {} outputs, {lost} lost; \
          latency p50/p90/p99 first 1000 {:.2}/{:.2}/{:.2} ms, last 1000 {:.2}/{:.2}/{:.2} ms; \
-         RSS at 1000 frames {} KiB, at {FRAMES} {} KiB, VmHWM {} KiB; threads {} -> {}, \
+         RSS at 1000 frames {} KiB, at {} {} KiB, at {frames} {} KiB, VmHWM {} KiB; threads {} -> {}, \
          fds {} -> {}, sockets {} -> {}; node frames_out {}, dropped {}",
-        FRAMES as f64 / wall,
+        frames as f64 / wall,
         probe.odom_count() - base,
         pf[0],
         pf[1],
@@ -269,6 +276,8 @@ fn soak_20000_frames() {
         pl[1],
         pl[2],
         s1.rss_kb,
+        stats[stats.len() / 2].0,
+        half.rss_kb,
         sn.rss_kb,
         sn.hwm_kb,
         s1.threads,
@@ -288,9 +297,9 @@ fn soak_20000_frames() {
     }
     assert!(lost <= 10, "{lost} frames without output");
     assert!(
-        sn.rss_kb as f64 <= 1.10 * s1.rss_kb as f64,
-        "memory grows: {} -> {} KiB",
-        s1.rss_kb,
+        sn.rss_kb as f64 <= 1.05 * half.rss_kb as f64,
+        "memory grows in the second half: {} -> {} KiB",
+        half.rss_kb,
         sn.rss_kb
     );
     assert_eq!(sn.threads, s1.threads, "threads leak");
