@@ -48,6 +48,9 @@ struct Args {
     /// Time only the burn step (skip the fast CPU path).
     #[arg(long)]
     burn_only: bool,
+    /// Time only the fast CPU path (skip the burn step, e.g. for profiling).
+    #[arg(long, conflicts_with = "burn_only")]
+    fast_only: bool,
 }
 
 fn peak_rss_mb() -> f64 {
@@ -100,7 +103,12 @@ fn main() -> Result<()> {
         let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-2.0, 2.0), &device);
         let mut state = State::new();
         let mut times = Vec::with_capacity(iters);
-        for i in 0..args.warmup + iters {
+        let burn_iters = if args.fast_only {
+            0
+        } else {
+            args.warmup + iters
+        };
+        for i in 0..burn_iters {
             let start = Instant::now();
             let out = model.step(&mut state, frame.clone(), flow.clone())?;
             // Reading the outputs back (class ids, depth, pose) is part of a step.
@@ -111,34 +119,52 @@ fn main() -> Result<()> {
                 times.push(ms);
             }
         }
-        let burn_ms = median(times.clone());
-        let burn_min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!(
-            "burn step: median {burn_ms:.1} ms, min {burn_min:.1} ms over {iters} (after {} warm-up)",
-            args.warmup
-        );
+        let burn = (!times.is_empty()).then(|| {
+            let (ms, min) = (
+                median(times.clone()),
+                times.iter().cloned().fold(f64::INFINITY, f64::min),
+            );
+            println!(
+                "burn step: median {ms:.1} ms, min {min:.1} ms over {iters} (after {} warm-up)",
+                args.warmup
+            );
+            (ms, min)
+        });
         // The fast CPU path (net::fast) on the same weights and inputs, interleaved warm-up.
-        let (ms, min, path) = if args.burn_only {
-            (burn_ms, burn_min, "burn")
+        let (ms, min, path, im2col_ms) = if args.burn_only {
+            let (ms, min) = burn.expect("the burn step ran");
+            (ms, min, "burn", None)
         } else {
             let fast = FastSceneFilter::from_model(&model);
+            let im2col = fast.clone().with_winograd(false);
             let frame_v = scenefilter_model::backend::tensor_to_vec(frame.clone()).0;
             let flow_v = scenefilter_model::backend::tensor_to_vec(flow.clone()).0;
-            let mut fast_state = FastState::new();
-            let mut fast_times = Vec::with_capacity(iters);
+            // Both variants alternate step by step, so machine load hits them alike.
+            let (mut fast_state, mut im2col_state) = (FastState::new(), FastState::new());
+            let (mut fast_times, mut im2col_times) = (Vec::new(), Vec::new());
             for i in 0..args.warmup + iters {
-                let start = Instant::now();
-                let out = fast.step(&mut fast_state, &frame_v, &flow_v, h, w)?;
-                let ms = start.elapsed().as_secs_f64() * 1e3;
-                std::hint::black_box(out);
-                if i >= args.warmup {
-                    fast_times.push(ms);
+                for (net, state, times) in [
+                    (&fast, &mut fast_state, &mut fast_times),
+                    (&im2col, &mut im2col_state, &mut im2col_times),
+                ] {
+                    let start = Instant::now();
+                    let out = net.step(state, &frame_v, &flow_v, h, w)?;
+                    let ms = start.elapsed().as_secs_f64() * 1e3;
+                    std::hint::black_box(out);
+                    if i >= args.warmup {
+                        times.push(ms);
+                    }
                 }
             }
-            let ms = median(fast_times.clone());
-            let min = fast_times.iter().cloned().fold(f64::INFINITY, f64::min);
+            let summary = |times: &[f64]| {
+                let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+                (median(times.to_vec()), min)
+            };
+            let (im2col_ms, im2col_min) = summary(&im2col_times);
+            println!("fast step, im2col convs: median {im2col_ms:.1} ms, min {im2col_min:.1} ms over {iters}");
+            let (ms, min) = summary(&fast_times);
             println!("fast step: median {ms:.1} ms, min {min:.1} ms over {iters}");
-            (ms, min, "fast")
+            (ms, min, "fast", Some(im2col_ms))
         };
         println!(
             "{}",
@@ -149,7 +175,8 @@ fn main() -> Result<()> {
                 "peak_rss_mb": peak_rss_mb(),
                 "backend": backend_name(),
                 "path": path,
-                "burn_ms_per_frame": burn_ms,
+                "burn_ms_per_frame": burn.map(|(ms, _)| ms),
+                "im2col_ms_per_frame": im2col_ms,
                 "height": h,
                 "width": w,
                 "iters": iters,

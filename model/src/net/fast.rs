@@ -13,7 +13,10 @@ use burn::nn::{BatchNorm, Linear};
 use rayon::prelude::*;
 
 use super::depth_decoder::{MAX_DEPTH_M, MIN_DEPTH_M};
-use super::kernels::{adaptive_avg_pool, max_pool_2x2, resize_bilinear, sigmoid, Act, Conv, Dense};
+use super::kernels::{
+    adaptive_avg_pool, conv_lstm_update, exp_clamped_in_place, max_pool_2x2, resize_bilinear,
+    sigmoid, Act, Conv, Dense,
+};
 use super::scene_filter::{PlainStepOutput, SceneFilter};
 use super::upsample::Upsample2x;
 use crate::backend::tensor_to_vec;
@@ -25,13 +28,7 @@ fn conv_from(conv: &Conv2d) -> Conv {
         Some(b) => tensor_to_vec(b.val()).0,
         None => vec![0.0; cout],
     };
-    Conv {
-        cout,
-        cin,
-        k,
-        weight,
-        bias,
-    }
+    Conv::new(cout, cin, k, weight, bias)
 }
 
 fn conv_bn_from(conv: &Conv2d, bn: &BatchNorm) -> Conv {
@@ -299,6 +296,27 @@ impl FastSceneFilter {
         self.seg_classifier.cout
     }
 
+    /// The same network with Winograd 3x3 convs on (the default) or off (im2col only), for
+    /// side-by-side measurements.
+    pub fn with_winograd(mut self, on: bool) -> Self {
+        let stages = self.seg_stages.iter_mut().chain(&mut self.depth_stages);
+        let convs = self
+            .encoder
+            .iter_mut()
+            .chain([
+                &mut self.gates,
+                &mut self.seg_classifier,
+                &mut self.depth_head,
+                &mut self.motion,
+            ])
+            .chain(self.camera.iter_mut())
+            .chain(stages.map(|(_, conv)| conv));
+        for conv in convs {
+            conv.set_winograd(on);
+        }
+        self
+    }
+
     /// One streaming step on `frame` `[3,H,W]` (values in [0,1]) and `flow` `[2,H,W]` (pixels,
     /// from the previous frame; zero on a stream's first frame), row-major. On error the state
     /// is left as it was.
@@ -309,6 +327,23 @@ impl FastSceneFilter {
         flow: &[f32],
         height: usize,
         width: usize,
+    ) -> Result<FastOutput> {
+        self.step_decoding(state, frame, flow, height, width, true, true)
+    }
+
+    /// [`FastSceneFilter::step`] that runs the segmentation and depth decoders only where
+    /// asked (the recurrent state and the pose never depend on them); a skipped output comes
+    /// back empty (`logits` and `class_ids`, or `depth_m`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_decoding(
+        &self,
+        state: &mut FastState,
+        frame: &[f32],
+        flow: &[f32],
+        height: usize,
+        width: usize,
+        segmentation: bool,
+        depth: bool,
     ) -> Result<FastOutput> {
         let k = self.downsampling;
         if height == 0 || width == 0 || !height.is_multiple_of(k) || !width.is_multiple_of(k) {
@@ -369,25 +404,7 @@ impl FastSceneFilter {
                 .forward(&[&x, h_prev], h, w, Act::Identity, &mut gates);
             let mut h_new = vec![0.0f32; hid * hw];
             let mut c_new = vec![0.0f32; hid * hw];
-            let chunk = hw.div_ceil(4).max(1024);
-            let plane = hid * hw;
-            h_new
-                .par_chunks_mut(chunk)
-                .zip(c_new.par_chunks_mut(chunk))
-                .enumerate()
-                .for_each(|(ci, (hn, cn))| {
-                    let start = ci * chunk;
-                    for (j, (hv, cv)) in hn.iter_mut().zip(cn.iter_mut()).enumerate() {
-                        let p = start + j;
-                        let i = sigmoid(gates[p]);
-                        let f = sigmoid(gates[plane + p]);
-                        let g = gates[2 * plane + p].tanh();
-                        let o = sigmoid(gates[3 * plane + p]);
-                        let cell = f * c_prev[p] + i * g;
-                        *cv = cell;
-                        *hv = o * cell.tanh();
-                    }
-                });
+            conv_lstm_update(&gates, c_prev, &mut h_new, &mut c_new);
             state.conv = Some((h_new.clone(), c_new, [h, w]));
             c = hid;
             h_new
@@ -396,7 +413,7 @@ impl FastSceneFilter {
         // Decoders: both start by upsampling the same features; share it when both are
         // bilinear.
         let shared_up = match (self.seg_stages.first(), self.depth_stages.first()) {
-            (Some((Up::Bilinear, _)), Some((Up::Bilinear, _))) => {
+            (Some((Up::Bilinear, _)), Some((Up::Bilinear, _))) if segmentation && depth => {
                 Some(resize_bilinear(&features, c, h, w, 2 * h, 2 * w))
             }
             _ => None,
@@ -421,20 +438,22 @@ impl FastSceneFilter {
             }
             (y.unwrap_or_else(|| features.clone()), ch)
         };
-        let (seg_x, _) = decode(&self.seg_stages);
-        let mut logits = vec![0.0f32; self.seg_classifier.cout * hw_in];
-        self.seg_classifier
-            .forward(&[&seg_x], height, width, Act::Identity, &mut logits);
-        drop(seg_x);
-        let (depth_x, _) = decode(&self.depth_stages);
-        let mut depth_m = vec![0.0f32; hw_in];
-        self.depth_head
-            .forward(&[&depth_x], height, width, Act::Identity, &mut depth_m);
-        drop(depth_x);
+        let mut logits = Vec::new();
+        if segmentation {
+            let (seg_x, _) = decode(&self.seg_stages);
+            logits = vec![0.0f32; self.seg_classifier.cout * hw_in];
+            self.seg_classifier
+                .forward(&[&seg_x], height, width, Act::Identity, &mut logits);
+        }
+        let mut depth_m = Vec::new();
+        if depth {
+            let (depth_x, _) = decode(&self.depth_stages);
+            depth_m = vec![0.0f32; hw_in];
+            self.depth_head
+                .forward(&[&depth_x], height, width, Act::Identity, &mut depth_m);
+        }
         let (lo, hi) = (MIN_DEPTH_M.ln(), MAX_DEPTH_M.ln());
-        depth_m
-            .par_chunks_mut(4096)
-            .for_each(|d| d.iter_mut().for_each(|v| *v = v.clamp(lo, hi).exp()));
+        exp_clamped_in_place(&mut depth_m, lo, hi);
 
         // Motion encoder: flow resized to the features and rescaled to feature pixels.
         let mut flow_small = resize_bilinear(flow, 2, height, width, h, w);
@@ -511,7 +530,7 @@ impl FastSceneFilter {
 
         // Arg-max class per pixel (first maximum, as burn's argmax).
         let classes = self.seg_classifier.cout;
-        let mut class_ids = vec![0u8; hw_in];
+        let mut class_ids = vec![0u8; if segmentation { hw_in } else { 0 }];
         class_ids
             .par_chunks_mut(4096)
             .enumerate()
