@@ -351,6 +351,20 @@ pub fn view_bag(bag: &Bag, sink: &RerunSink, start_ns: Option<u64>) -> anyhow::R
     Ok(stats)
 }
 
+/// The nice value of `bag_replay`'s Rerun threads (the replay runs at the process's).
+pub const LOG_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority by [`LOG_NICE`] (Linux: per thread, inherited by
+/// the threads it starts); best effort.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority on the calling thread (who = 0) has no memory effects.
+    unsafe {
+        let now = libc::getpriority(libc::PRIO_PROCESS, 0);
+        libc::setpriority(libc::PRIO_PROCESS, 0, now + LOG_NICE);
+    }
+}
+
 /// A view that rides along a DDS replay: [`ReplayTap::offer`] is called on the replay
 /// thread for every message and never waits (a message that finds the queue full is
 /// skipped and counted); a thread of its own decodes and logs.
@@ -363,20 +377,37 @@ pub struct ReplayTap {
 }
 
 impl ReplayTap {
-    /// Starts the Rerun sink and the view's thread for `bag`.
+    /// Starts the Rerun sink and the view's thread for `bag`. The thread, and the Rerun
+    /// threads it starts, run at a lower priority ([`LOG_NICE`]) than the replay, so on a
+    /// busy machine the replay gets the CPU first.
     pub fn start(bag: &Bag, sink: &RerunSink) -> anyhow::Result<ReplayTap> {
         let mut view = BagView::new(bag);
         let topics = view.topics();
-        let viz = Visualizer::start(sink, "scenefilter_bag")
-            .context("rerun")?
-            .context("--rerun off: nothing to log")?;
         let (queue, rx): (SyncSender<BagMessage>, Receiver<BagMessage>) = sync_channel(TAP_QUEUE);
         let queued = Arc::new(AtomicUsize::new(0));
+        let (started_tx, started_rx) = sync_channel::<anyhow::Result<()>>(1);
+        let sink = sink.clone();
         let worker = {
             let queued = queued.clone();
             std::thread::Builder::new()
                 .name("rerun-bag".into())
                 .spawn(move || {
+                    lower_priority();
+                    let viz = match Visualizer::start(&sink, "scenefilter_bag") {
+                        Ok(Some(viz)) => {
+                            let _ = started_tx.send(Ok(()));
+                            viz
+                        }
+                        Ok(None) => {
+                            let _ = started_tx
+                                .send(Err(anyhow::anyhow!("--rerun off: nothing to log")));
+                            return Ok((0, Default::default()));
+                        }
+                        Err(e) => {
+                            let _ = started_tx.send(Err(anyhow::Error::new(e).context("rerun")));
+                            return Ok((0, Default::default()));
+                        }
+                    };
                     let mut messages = 0u64;
                     for msg in rx {
                         queued.fetch_sub(1, Ordering::AcqRel);
@@ -392,6 +423,9 @@ impl ReplayTap {
                 })
                 .context("starting the rerun thread")?
         };
+        started_rx
+            .recv()
+            .map_err(|_| anyhow::anyhow!("the rerun thread ended at start"))??;
         Ok(ReplayTap {
             queue,
             queued,

@@ -293,3 +293,34 @@ fn evaluate_logs_its_predictions() {
         "{text}"
     );
 }
+
+#[test]
+fn bag_replay_logs_while_it_replays_over_dds() {
+    if !scenefilter_tests::in_private_netns("bag_replay_logs_while_it_replays_over_dds") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let bag = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/fixtures/bags/mcap"
+    );
+    let rrd = dir.path().join("replayed.rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_bag_replay"))
+        .arg(bag)
+        .args(["--rate", "4", "--quiet", "--domain-id", "61"])
+        .args(["--rerun", &format!("save:{}", rrd.display())])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // The replay itself is whole; the log says what it skipped to keep up (normally nothing).
+    assert!(err.contains("published 20 messages"), "{err}");
+    let logged: u64 = err
+        .split("rerun: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no rerun line:\n{err}"));
+    assert!((1..=5).contains(&logged), "{err}");
+    check_rrd(&rrd, 1, &["--no-prediction", "--ground-truth"]);
+}
