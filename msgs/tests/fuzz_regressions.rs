@@ -39,3 +39,44 @@ fn sqlite_bag_with_a_view_for_a_table_is_refused() {
     assert!(text.contains("`messages` is a view, not a table"), "{text}");
     assert!(text.contains("view.db3"), "{text}");
 }
+
+/// Writes a minimal rosbag2 sqlite3 file (one `/clock` message) whose `topics` table has
+/// an extra column, named `extra` in the SQL, and returns its bytes.
+fn db3_with_extra_topics_column(dir: &std::path::Path) -> Vec<u8> {
+    let path = dir.join("plain.db3");
+    let conn = rusqlite::Connection::open(&path).unwrap();
+    conn.execute_batch(
+        "CREATE TABLE topics (id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL, \
+           serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL, \
+           zzzzextra TEXT);
+         INSERT INTO topics VALUES (1, '/clock', 'rosgraph_msgs/msg/Clock', 'cdr', '', '');
+         CREATE TABLE messages (id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, \
+           timestamp INTEGER NOT NULL, data BLOB NOT NULL);
+         INSERT INTO messages VALUES (1, 1, 5, x'000100000c000000ffc99a3b');",
+    )
+    .unwrap();
+    drop(conn);
+    std::fs::read(&path).unwrap()
+}
+
+/// The fuzzer's find (target `bag`, after 12 runs): a `.db3` whose `topics` table has a
+/// column name that is not UTF-8 made rusqlite's `column_names()` panic while opening.
+#[test]
+fn sqlite_bag_with_a_non_utf8_column_name_does_not_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = db3_with_extra_topics_column(dir.path());
+    // The schema text is stored verbatim: replace the column's name with invalid UTF-8.
+    let at = bytes
+        .windows(9)
+        .position(|w| w == b"zzzzextra")
+        .expect("column name in the file");
+    bytes[at..at + 9].copy_from_slice(b"\xa2\x99\x9a\x8d\x9a\x9b\xa0\x8e\xff");
+    let path = dir.path().join("bad_column.db3");
+    std::fs::write(&path, &bytes).unwrap();
+    // The extra column is not one the reader needs: the bag opens and reads as before.
+    let bag = Bag::open(&path).expect("opens");
+    let messages = bag.read_all().expect("reads");
+    assert_eq!(messages.len(), 1);
+    assert_eq!(messages[0].log_time_ns, 5);
+    assert_eq!(bag.topics()[0].name, "/clock");
+}

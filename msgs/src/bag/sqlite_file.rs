@@ -62,8 +62,8 @@ pub(crate) fn read_topics(conn: &Connection, path: &Path) -> Result<Vec<SqliteTo
     let mut stmt = conn
         .prepare("SELECT * FROM topics ORDER BY id")
         .map_err(|e| BagError::sqlite(path, "reading table `topics`", e))?;
-    let columns: Vec<String> = stmt.column_names().iter().map(|c| c.to_string()).collect();
-    let has = |name: &str| columns.iter().any(|c| c == name);
+    // By index, not `column_names()`: that panics on a column name that is not UTF-8.
+    let has = |name: &str| stmt.column_index(name).is_ok();
     let (has_qos, has_hash) = (has("offered_qos_profiles"), has("type_description_hash"));
     let rows = stmt
         .query_map([], |row| {
