@@ -468,16 +468,16 @@ fn malformed_samples_from_a_raw_cyclone_writer_are_counted_and_skipped() {
     // Four undecodable kinds of COUNT samples each, on each topic (best effort could lose
     // one on loopback, hence >=; none may slip through decoded).
     assert!(
-        undecodable_cam >= 4 * COUNT - 2 && undecodable_cam <= 4 * COUNT,
+        (4 * COUNT - 2..=4 * COUNT).contains(&undecodable_cam),
         "camera_undecodable {undecodable_cam}"
     );
     assert!(
-        undecodable_flow >= 4 * COUNT - 2 && undecodable_flow <= 4 * COUNT,
+        (4 * COUNT - 2..=4 * COUNT).contains(&undecodable_flow),
         "flow_undecodable {undecodable_flow}"
     );
     let too_large = diag(&d, "rejected.camera_too_large");
     assert!(
-        too_large >= COUNT - 1 && too_large <= COUNT,
+        (COUNT - 1..=COUNT).contains(&too_large),
         "camera_too_large {too_large}"
     );
     assert!(node.is_running());
