@@ -159,6 +159,8 @@ struct Shared {
     unsubscribed_skips: AtomicU64,
     live: Arc<LiveParams>,
     reset: Arc<AtomicBool>,
+    /// The latest `camera_info`: the intrinsics of the Rerun pinhole.
+    camera_info: Mutex<Option<CameraInfo>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -323,7 +325,9 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         unsubscribed_skips: AtomicU64::new(0),
         live: live.clone(),
         reset: pipeline.reset_handle(),
+        camera_info: Mutex::new(None),
     });
+    tracing::info!("inference: {}", pipeline.inference().as_str());
     // Until discovery says otherwise, compute everything.
     for flag in [
         &shared.listening.segmentation,
@@ -418,6 +422,7 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         while let Some(item) = stream.next().await {
             if let Ok((info, _)) = item {
                 tracing::trace!("camera_info {}x{}", info.width, info.height);
+                *lock(&shared.camera_info) = Some(info);
             }
         }
     };
@@ -617,6 +622,16 @@ fn inference_loop(
                 if let Some(viz) = viz {
                     let mut log =
                         crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
+                    // The real intrinsics when camera_info came, scaled to the log's images.
+                    if let (Some(default), Some(info)) =
+                        (log.camera, lock(&shared.camera_info).as_ref())
+                    {
+                        if let Some(p) =
+                            outputs::pinhole_from_camera_info(info, default.width, default.height)
+                        {
+                            log.camera = Some(p);
+                        }
+                    }
                     log.scalars.push((
                         "latency_ms".into(),
                         pair.received.elapsed().as_secs_f64() * 1e3,

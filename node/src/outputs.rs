@@ -8,7 +8,7 @@ use scenefilter_model::data::palette;
 use scenefilter_msgs::geometry_msgs::{PoseStamped, TransformStamped};
 use scenefilter_msgs::image::{self, ImageError, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::Image;
+use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 
@@ -88,6 +88,35 @@ pub fn twist(out: &FrameOutput) -> (Vector3<f64>, Vector3<f64>) {
     }
 }
 
+/// The pinhole of `info` (its `K`, for images of `info.width` x `info.height`) scaled to
+/// images of `width` x `height` (the outputs' resolution), binning and ROI ignored.
+/// `None` when `info` gives no usable intrinsics (zero size, non-finite or non-positive
+/// focal lengths): the caller then keeps its default field of view.
+pub fn pinhole_from_camera_info(
+    info: &CameraInfo,
+    width: u32,
+    height: u32,
+) -> Option<crate::viz::Pinhole> {
+    if info.width == 0 || info.height == 0 || width == 0 || height == 0 {
+        return None;
+    }
+    let k = &info.k;
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    if ![fx, fy, cx, cy].iter().all(|v| v.is_finite()) || fx <= 0.0 || fy <= 0.0 {
+        return None;
+    }
+    let sx = width as f64 / info.width as f64;
+    let sy = height as f64 / info.height as f64;
+    Some(crate::viz::Pinhole {
+        fx: fx * sx,
+        fy: fy * sy,
+        cx: cx * sx,
+        cy: cy * sy,
+        width,
+        height,
+    })
+}
+
 /// All messages of a frame.
 pub fn build(
     out: &FrameOutput,
@@ -131,4 +160,24 @@ pub fn build(
             )],
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_info_pinhole_scales_to_the_output_size() {
+        let info = CameraInfo::pinhole(Header::default(), 1024, 512, 512.0, 510.0, 512.0, 256.0);
+        let p = pinhole_from_camera_info(&info, 128, 64).unwrap();
+        assert_eq!((p.width, p.height), (128, 64));
+        assert!((p.fx - 64.0).abs() < 1e-9 && (p.fy - 63.75).abs() < 1e-9);
+        assert!((p.cx - 64.0).abs() < 1e-9 && (p.cy - 32.0).abs() < 1e-9);
+        let mut bad = info.clone();
+        bad.k[0] = f64::NAN;
+        assert!(pinhole_from_camera_info(&bad, 128, 64).is_none());
+        let mut empty = info;
+        empty.width = 0;
+        assert!(pinhole_from_camera_info(&empty, 128, 64).is_none());
+    }
 }

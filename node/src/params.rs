@@ -114,6 +114,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("random_weights", Bool(false), false, "run a freshly initialised network instead of loading weights (tests, benchmarks)"),
         spec("random_config", s("tiny"), false, "network for random_weights: tiny | seed"),
         spec("backend", s("default"), false, "compute backend; only the one compiled in (see --help) is available"),
+        spec("inference", s("fast"), false, "network step: fast (plain-Rust CPU kernels, BatchNorm folded; skips the decoders nobody subscribes to) | burn (burn's SceneFilter::step on the backend)"),
         spec("threads", Int(0), false, "compute threads for the CPU backend (0: all cores)"),
         spec("input_width", Int(0), false, "model input width (frames are resized to it); 0: the width the weights were trained at (WEIGHTS.train.json beside them), else 512"),
         spec("input_height", Int(0), false, "model input height; 0: the height the weights were trained at, else 256"),
@@ -648,6 +649,24 @@ pub enum OutputSize {
     Input,
 }
 
+/// Which implementation runs the network's streaming step (`inference` parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Inference {
+    /// `scenefilter_model::net::FastSceneFilter`: plain-Rust CPU kernels.
+    Fast,
+    /// burn's `SceneFilter::step` on the compiled backend.
+    Burn,
+}
+
+impl Inference {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Inference::Fast => "fast",
+            Inference::Burn => "burn",
+        }
+    }
+}
+
 /// Where the network comes from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum WeightsSource {
@@ -661,6 +680,7 @@ pub enum WeightsSource {
 pub struct NodeParams {
     pub weights: WeightsSource,
     pub backend: String,
+    pub inference: Inference,
     pub threads: usize,
     pub input_width: usize,
     pub input_height: usize,
@@ -828,6 +848,16 @@ impl NodeParams {
         Ok(NodeParams {
             weights,
             backend: p.str("backend"),
+            inference: match p.str("inference").as_str() {
+                "fast" => Inference::Fast,
+                "burn" => Inference::Burn,
+                other => {
+                    return Err(invalid(
+                        "inference",
+                        format!("`{other}` is not fast or burn"),
+                    ))
+                }
+            },
             threads: threads as usize,
             input_width: input_side(p, "input_width", trained.map(|t| t.0), 512)?,
             input_height: input_side(p, "input_height", trained.map(|t| t.1), 256)?,

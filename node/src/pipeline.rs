@@ -1,8 +1,11 @@
 //! The per-stream perception pipeline, shared by the live node and offline mode: checks
 //! and decodes a camera frame and its flow, decides whether the recurrent state must
 //! reset, resizes both to the model's input (bilinear RGB; bilinear flow with u, v scaled
-//! to the new size), runs the network's streaming `step`, composes the trajectory and
-//! returns the outputs at the model's or the input's resolution.
+//! to the new size), runs the network's streaming step (the fast CPU path,
+//! `FastSceneFilter`, by default; burn's `SceneFilter::step` with `inference: burn`),
+//! composes the trajectory and returns the outputs at the model's or the input's
+//! resolution. The fast path runs the segmentation and depth decoders only when their
+//! outputs are wanted; the pose, and so the recurrent state, is computed for every frame.
 //!
 //! Nothing here panics on input: a bad camera frame is a typed [`Reject`]; a bad flow
 //! image is repaired (non-finite values set to zero, another resolution of the same
@@ -18,13 +21,13 @@ use nalgebra::Isometry3;
 use scenefilter_model::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
 use scenefilter_model::data::{resize, DepthMap, FlowField};
 use scenefilter_model::error::ModelError;
-use scenefilter_model::net::{SceneFilter, SceneFilterConfig, State};
+use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State};
 use scenefilter_model::pose::isometry_from_motion;
 use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 
-use crate::params::{MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource};
+use crate::params::{Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource};
 
 /// Camera encodings the node accepts.
 pub const CAMERA_ENCODINGS: [&str; 4] = ["rgb8", "bgr8", "rgba8", "bgra8"];
@@ -179,6 +182,8 @@ pub struct PipelineConfig {
     /// Output image frame id; empty: the input's.
     pub image_frame: String,
     pub runtime: RuntimeParams,
+    /// Which implementation runs the step.
+    pub inference: Inference,
 }
 
 impl PipelineConfig {
@@ -190,6 +195,7 @@ impl PipelineConfig {
             max_input_pixels: p.max_input_pixels,
             image_frame: p.image_frame.clone(),
             runtime: p.runtime.clone(),
+            inference: p.inference,
         }
     }
 }
@@ -307,11 +313,95 @@ impl WarnLimiter {
     }
 }
 
+/// The network and its recurrent state, on one of the two implementations.
+enum Engine {
+    Fast {
+        net: Box<FastSceneFilter>,
+        state: FastState,
+    },
+    Burn {
+        model: Box<SceneFilter>,
+        device: burn::prelude::Device,
+        state: State,
+    },
+}
+
+/// What one step gives back: the relative motion and the decoders' outputs when asked for.
+struct StepResult {
+    pose: Vec<f32>,
+    class_ids: Option<Vec<u8>>,
+    depth: Option<Vec<f32>>,
+}
+
+impl Engine {
+    fn new(model: SceneFilter, inference: Inference) -> Engine {
+        match inference {
+            Inference::Fast => Engine::Fast {
+                net: Box::new(FastSceneFilter::from_model(&model)),
+                state: FastState::new(),
+            },
+            Inference::Burn => Engine::Burn {
+                model: Box::new(model),
+                device: scenefilter_model::backend::default_device(),
+                state: State::new(),
+            },
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            Engine::Fast { state, .. } => state.reset(),
+            Engine::Burn { state, .. } => state.reset(),
+        }
+    }
+
+    /// One step on planar `frame` `[3,H,W]` and `flow` `[2,H,W]`; on error the state is
+    /// left as it was.
+    fn step(
+        &mut self,
+        frame: Vec<f32>,
+        flow: Vec<f32>,
+        (mh, mw): (usize, usize),
+        wants: Wants,
+    ) -> Result<StepResult, ModelError> {
+        match self {
+            Engine::Fast { net, state } => {
+                let out =
+                    net.step_decoding(state, &frame, &flow, mh, mw, wants.class_ids, wants.depth)?;
+                Ok(StepResult {
+                    pose: out.pose.to_vec(),
+                    class_ids: wants.class_ids.then_some(out.class_ids),
+                    depth: wants.depth.then_some(out.depth_m),
+                })
+            }
+            Engine::Burn {
+                model,
+                device,
+                state,
+            } => {
+                let frame = tensor_from_vec("frame", frame, [1, 3, mh, mw], device)?;
+                let flow = tensor_from_vec("flow", flow, [1, 2, mh, mw], device)?;
+                let out = model.step(state, frame, flow)?;
+                let (pose, _) = tensor_to_vec(out.pose.clone());
+                Ok(StepResult {
+                    pose,
+                    class_ids: wants.class_ids.then(|| {
+                        int_tensor_to_vec(out.class_ids())
+                            .0
+                            .into_iter()
+                            .map(|i| i.clamp(0, 255) as u8)
+                            .collect()
+                    }),
+                    depth: wants.depth.then(|| tensor_to_vec(out.depth.clone()).0),
+                })
+            }
+        }
+    }
+}
+
 /// The model state and everything carried from frame to frame of one camera stream.
 pub struct Pipeline {
-    model: SceneFilter,
-    device: burn::prelude::Device,
-    state: State,
+    engine: Engine,
     config: PipelineConfig,
     last_stamp_ns: Option<i64>,
     last_size: Option<(u32, u32)>,
@@ -326,9 +416,7 @@ impl Pipeline {
     pub fn new(model: SceneFilter, config: PipelineConfig) -> Self {
         let warn_interval = Duration::from_secs(10);
         Pipeline {
-            model,
-            device: scenefilter_model::backend::default_device(),
-            state: State::new(),
+            engine: Engine::new(model, config.inference),
             config,
             last_stamp_ns: None,
             last_size: None,
@@ -356,6 +444,14 @@ impl Pipeline {
 
     pub fn config(&self) -> &PipelineConfig {
         &self.config
+    }
+
+    /// The implementation running the step.
+    pub fn inference(&self) -> Inference {
+        match self.engine {
+            Engine::Fast { .. } => Inference::Fast,
+            Engine::Burn { .. } => Inference::Burn,
+        }
     }
 
     pub fn counters(&self) -> &PipelineCounters {
@@ -476,13 +572,9 @@ impl Pipeline {
             mw,
             mh,
         );
-        let frame = tensor_from_vec("frame", frame_values, [1, 3, mh, mw], &self.device)
-            .map_err(Reject::Model)?;
-        let flow_t = tensor_from_vec("flow", flow_field.data, [1, 2, mh, mw], &self.device)
-            .map_err(Reject::Model)?;
 
         if let Some(cause) = reset {
-            self.state.reset();
+            self.engine.reset();
             self.frames_in_stream = 0;
             dt = 0.0;
             if cause == ResetCause::StampBackwards {
@@ -499,18 +591,15 @@ impl Pipeline {
 
         let pre_time = started.elapsed();
         let step_started = Instant::now();
-        // On error `step` leaves the state as it was.
-        let out = self
-            .model
-            .step(&mut self.state, frame, flow_t)
+        // On error the step leaves the state as it was.
+        let StepResult {
+            pose: pose_values,
+            class_ids: class_values,
+            depth: depth_values,
+        } = self
+            .engine
+            .step(frame_values, flow_field.data, (mh, mw), wants)
             .map_err(Reject::Model)?;
-        let (pose_values, _) = tensor_to_vec(out.pose.clone());
-        let (class_values, depth_values) = (
-            wants
-                .class_ids
-                .then(|| int_tensor_to_vec(out.class_ids()).0),
-            wants.depth.then(|| tensor_to_vec(out.depth.clone()).0),
-        );
         let step_time = step_started.elapsed();
 
         let post_started = Instant::now();
@@ -536,7 +625,6 @@ impl Pipeline {
             OutputSize::Input => (size.0 as usize, size.1 as usize),
         };
         let class_ids = class_values.and_then(|ids| {
-            let ids: Vec<u8> = ids.into_iter().map(|i| i.clamp(0, 255) as u8).collect();
             let ids = resize::nearest(&ids, mw, mh, ow, oh);
             GrayImage::from_raw(ow as u32, oh as u32, ids)
         });

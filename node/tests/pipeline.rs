@@ -348,3 +348,113 @@ fn missing_weights_name_the_way_out() {
         "{err}"
     );
 }
+
+/// A pipeline on the shipped weights (128x64 input, from their .train.json).
+fn shipped(extra: &[&str]) -> Pipeline {
+    let weights = scenefilter_node::params::shipped_weights();
+    let mut args = vec!["--weights", weights.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let cl = CommandLine::parse(args).unwrap();
+    let params = cl.node_params().unwrap();
+    assert_eq!((params.input_width, params.input_height), (128, 64));
+    let (model, _) = load_model(&params).unwrap();
+    Pipeline::new(model, PipelineConfig::from_params(&params))
+}
+
+/// A moving scene: a textured pattern shifted by 3 px a frame, with that flow.
+fn moving(ms: i64, w: u32, h: u32) -> (Image, Image) {
+    let shift = (ms / 100) as u32 * 3;
+    let rgb = RgbImage::from_fn(w, h, |x, y| {
+        let u = x + shift;
+        image::Rgb([
+            ((u * 7) ^ (y * 3)) as u8,
+            ((u / 4 + y * 2) * 9) as u8,
+            if y > h / 2 { 90 } else { 200 },
+        ])
+    });
+    let header = Header::new(stamp(ms), "camera_optical_frame");
+    let flow = FlowImage::from_fn(w, h, |_, _| image::LumaA([-3.0, 0.0]));
+    (
+        image::from_rgb8(header.clone(), &rgb).unwrap(),
+        image::from_flow(header, &flow).unwrap(),
+    )
+}
+
+#[test]
+fn fast_and_burn_inference_give_the_same_outputs() {
+    use scenefilter_node::params::Inference;
+    let mut fast = shipped(&[]);
+    let mut burn = shipped(&["--inference", "burn"]);
+    assert_eq!(fast.inference(), Inference::Fast, "fast is the default");
+    assert_eq!(burn.inference(), Inference::Burn);
+    for i in 0..4 {
+        let (cam, fl) = moving(i * 100, 256, 128);
+        let a = fast.process(&cam, Some(&fl), Wants::ALL).unwrap();
+        let b = burn.process(&cam, Some(&fl), Wants::ALL).unwrap();
+        let (pa, pb) = (a.pose.translation.vector, b.pose.translation.vector);
+        assert!(
+            (pa - pb).norm() < 1e-4 && a.pose.rotation.angle_to(&b.pose.rotation) < 1e-4,
+            "frame {i}: pose {pa} vs {pb}"
+        );
+        let (da, db) = (a.depth.unwrap(), b.depth.unwrap());
+        let worst = da
+            .as_raw()
+            .iter()
+            .zip(db.as_raw())
+            .map(|(x, y)| (x - y).abs() / y.abs().max(1e-3))
+            .fold(0f32, f32::max);
+        assert!(
+            worst < 1e-3,
+            "frame {i}: depth differs by {worst} (relative)"
+        );
+        let (ca, cb) = (a.class_ids.unwrap(), b.class_ids.unwrap());
+        let same = ca
+            .as_raw()
+            .iter()
+            .zip(cb.as_raw())
+            .filter(|(x, y)| x == y)
+            .count();
+        // Arg-max ties within float tolerance may go either way on a pixel or two.
+        assert!(
+            same as f64 >= 0.999 * ca.as_raw().len() as f64,
+            "frame {i}: class ids agree on {same} of {} pixels",
+            ca.as_raw().len()
+        );
+    }
+    assert!(fast.counters().processed == 4 && burn.counters().processed == 4);
+}
+
+#[test]
+fn skipped_decoders_leave_the_pose_and_state_unchanged() {
+    let mut all = shipped(&[]);
+    let mut bare = shipped(&[]);
+    let none = Wants {
+        class_ids: false,
+        depth: false,
+    };
+    let mut moved = 0.0;
+    for i in 0..4 {
+        let (cam, fl) = moving(i * 100, 192, 96);
+        let a = all.process(&cam, Some(&fl), Wants::ALL).unwrap();
+        let wants = if i % 2 == 0 {
+            none
+        } else {
+            Wants {
+                class_ids: true,
+                depth: false,
+            }
+        };
+        let b = bare.process(&cam, Some(&fl), wants).unwrap();
+        assert!(b.depth.is_none());
+        assert_eq!(b.class_ids.is_some(), wants.class_ids);
+        if let (Some(x), Some(y)) = (&a.class_ids, &b.class_ids) {
+            assert_eq!(x, y, "segmentation without the depth decoder");
+        }
+        assert_eq!(
+            a.pose, b.pose,
+            "frame {i}: the same trajectory without the decoders"
+        );
+        moved = a.pose.translation.vector.norm();
+    }
+    assert!(moved > 0.0, "the trajectory moves");
+}

@@ -1,15 +1,19 @@
 //! `bench_node`: end-to-end latency of `perception_node` over loopback DDS against the
-//! network's own step time, and the input rate it sustains without dropping.
+//! network's own step time, measured interleaved in one run, and the input rate the node
+//! sustains without dropping.
 //!
-//! It first times the bare network step in this process (same config and resolution),
-//! then starts `perception_node` (the binary beside this one) as a child, publishes
-//! camera + flow frames, and times each from publish to the last of segmentation, depth
-//! and odometry received. Phase 1 sends a frame only after the previous one's outputs
-//! came back (pure latency); phase 2 sends at fixed rates and counts what comes out.
-//! Re-runs itself in a private network namespace (`unshare -n`) when not in one.
+//! It starts `perception_node` (the binary beside this one) as a child on the same network
+//! and input size, and builds the same network here. Phase 1 alternates: one bare step of
+//! the network in this process (the node's `inference` path, same input size, all
+//! decoders), then one camera + flow frame to the node, timed from publishing the camera
+//! frame to the last of segmentation, depth and odometry received; so both see the same
+//! machine load. Phase 2 sends at fixed rates (multiples of 1 / the end-to-end p50) and
+//! counts the frames that come out. Re-runs itself in a private network namespace
+//! (`unshare -n`) when not in one.
 //!
 //! Usage: bench_node [--width 512] [--height 256] [--frames 20] [--config seed|tiny]
-//!                   [--weights FILE] [--rates 0.5,0.9,1.2 (multiples of 1/step)]
+//!                   [--weights FILE] [--inference fast|burn]
+//!                   [--rates 0.7,0.85,0.95,1.05 (multiples of 1/latency)]
 
 use std::collections::HashMap;
 use std::process::{Command, Stdio};
@@ -19,21 +23,25 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _};
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_model::backend::{default_device, tensor_from_vec};
-use scenefilter_model::net::State;
+use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilter, State};
 use scenefilter_msgs::builtin_interfaces::Time;
+use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::image::{self, FlowImage, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::RosMessage;
-use scenefilter_node::diagnostics::percentile;
-use scenefilter_node::params::CommandLine;
+use scenefilter_node::diagnostics::{percentile, value};
+use scenefilter_node::params::{CommandLine, Inference};
 use scenefilter_node::pipeline::load_model;
+use serde::de::DeserializeOwned;
 
 const DOMAIN: u16 = 91;
 const MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
+/// Outputs timed per frame: segmentation, depth, odometry.
+const OUTPUTS: usize = 3;
 
 struct Args {
     width: u32,
@@ -41,6 +49,7 @@ struct Args {
     frames: usize,
     config: String,
     weights: Option<String>,
+    inference: String,
     rates: Vec<f64>,
 }
 
@@ -51,7 +60,8 @@ fn parse_args() -> anyhow::Result<Args> {
         frames: 20,
         config: "seed".into(),
         weights: None,
-        rates: vec![0.5, 0.9, 1.5],
+        inference: "fast".into(),
+        rates: vec![0.7, 0.85, 0.95, 1.05],
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -63,12 +73,16 @@ fn parse_args() -> anyhow::Result<Args> {
             "--frames" => a.frames = v.parse()?,
             "--config" => a.config = v,
             "--weights" => a.weights = Some(v),
+            "--inference" => a.inference = v,
             "--rates" => {
                 a.rates = v.split(',').map(str::parse).collect::<Result<_, _>>()?;
             }
             other => bail!("unknown argument {other}"),
         }
         i += 2;
+    }
+    if a.frames < 2 {
+        bail!("--frames must be at least 2");
     }
     Ok(a)
 }
@@ -77,17 +91,27 @@ fn type_name<T: RosMessage>() -> MessageTypeName {
     MessageTypeName::new(T::PACKAGE, T::NAME)
 }
 
+fn dds<T>(r: Result<T, impl std::fmt::Debug>) -> anyhow::Result<T> {
+    r.map_err(|e| anyhow::anyhow!("{e:?}"))
+}
+
 fn node_args(a: &Args) -> Vec<String> {
-    let mut v: Vec<String> = vec![
-        "--input-width".into(),
-        a.width.to_string(),
-        "--input-height".into(),
-        a.height.to_string(),
-        "--flow-timeout".into(),
-        "0.5".into(),
-        "--reset-gap".into(),
-        "1000".into(),
-    ];
+    let mut v: Vec<String> = [
+        "--input-width",
+        &a.width.to_string(),
+        "--input-height",
+        &a.height.to_string(),
+        "--inference",
+        &a.inference,
+        "--flow-timeout",
+        "0.5",
+        "--reset-gap",
+        "1000",
+        "--diagnostics-period",
+        "1.0",
+    ]
+    .map(str::to_owned)
+    .to_vec();
     match &a.weights {
         Some(w) => v.extend(["--weights".into(), w.clone()]),
         None => v.extend([
@@ -99,6 +123,30 @@ fn node_args(a: &Args) -> Vec<String> {
     v
 }
 
+/// The network's bare streaming step, as the node runs it (all decoders).
+enum Bare {
+    Fast(Box<FastSceneFilter>, FastState),
+    Burn(Box<SceneFilter>, State),
+}
+
+impl Bare {
+    fn step(&mut self, frame: &[f32], flow: &[f32], h: usize, w: usize) -> anyhow::Result<()> {
+        match self {
+            Bare::Fast(net, state) => {
+                net.step(state, frame, flow, h, w)?;
+            }
+            Bare::Burn(model, state) => {
+                let device = default_device();
+                let f = tensor_from_vec("frame", frame.to_vec(), [1, 3, h, w], &device)?;
+                let fl = tensor_from_vec("flow", flow.to_vec(), [1, 2, h, w], &device)?;
+                let out = model.step(state, f, fl)?;
+                let _ = out.to_plain();
+            }
+        }
+        Ok(())
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     if std::env::var_os(MARKER).is_none() {
         let exe = std::env::current_exe()?;
@@ -108,53 +156,32 @@ fn main() -> anyhow::Result<()> {
             .args(std::env::args().skip(1))
             .env(MARKER, "1")
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .env("ROS_LOCALHOST_ONLY", "1")
             .status()
             .context("unshare -n (needs root)")?;
         std::process::exit(status.code().unwrap_or(1));
     }
     let a = parse_args()?;
-    let (w, h) = (a.width, a.height);
-
-    // 1. The bare network step, here, with the same config.
     let cl = CommandLine::parse(node_args(&a))?;
     let params = cl.node_params()?;
     let (model, _) = load_model(&params)?;
-    let device = default_device();
-    let mut state = State::new();
-    let mut step_ms = Vec::new();
-    for i in 0..6.min(a.frames).max(3) {
-        let frame = tensor_from_vec(
-            "frame",
-            vec![0.5; 3 * (w * h) as usize],
-            [1, 3, h as usize, w as usize],
-            &device,
-        )?;
-        let flow = tensor_from_vec(
-            "flow",
-            vec![0.1; 2 * (w * h) as usize],
-            [1, 2, h as usize, w as usize],
-            &device,
-        )?;
-        let t = Instant::now();
-        let out = model.step(&mut state, frame, flow)?;
-        let _ = out.to_plain();
-        if i > 0 {
-            step_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-    }
-    drop(model);
-    let step_p50 = percentile(&step_ms, 50.0).unwrap_or(0.0);
+    let bare = match params.inference {
+        Inference::Fast => Bare::Fast(
+            Box::new(FastSceneFilter::from_model(&model)),
+            FastState::new(),
+        ),
+        Inference::Burn => Bare::Burn(Box::new(model), State::new()),
+    };
     println!(
-        "backend {}, {}x{} input, config {}: bare step p50 {:.1} ms (n={})",
-        scenefilter_model::backend::backend_name(),
-        w,
-        h,
+        "bench_node: {}x{} input, network {}, inference {}, backend {}, {} rayon threads",
+        a.width,
+        a.height,
         a.weights.as_deref().unwrap_or(&a.config),
-        step_p50,
-        step_ms.len()
+        a.inference,
+        scenefilter_model::backend::backend_name(),
+        rayon::current_num_threads()
     );
 
-    // 2. The node as a child process.
     let node_bin = std::env::current_exe()?.with_file_name("perception_node");
     let mut child = Command::new(&node_bin)
         .args(node_args(&a))
@@ -167,7 +194,7 @@ fn main() -> anyhow::Result<()> {
         .enable_all()
         .worker_threads(2)
         .build()?;
-    let result = rt.block_on(drive(&a, step_p50));
+    let result = rt.block_on(drive(&a, bare));
     let _ = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status();
@@ -175,200 +202,239 @@ fn main() -> anyhow::Result<()> {
     result
 }
 
-/// Per stamp: when sent, and when each output arrived.
+/// Per stamp: when each output arrived; and the node's latest diagnostics.
 #[derive(Default)]
 struct Timing {
-    sent: HashMap<i64, Instant>,
-    got: HashMap<i64, [Option<Instant>; 3]>,
+    got: HashMap<i64, [Option<Instant>; OUTPUTS]>,
+    diagnostics: Vec<DiagnosticArray>,
 }
 
-async fn drive(a: &Args, step_p50: f64) -> anyhow::Result<()> {
+impl Timing {
+    /// When the last of a frame's outputs arrived, once all did.
+    fn complete(&self, key: i64) -> Option<Instant> {
+        let got = self.got.get(&key)?;
+        got.iter()
+            .copied()
+            .collect::<Option<Vec<_>>>()?
+            .into_iter()
+            .max()
+    }
+}
+
+/// Records the arrival time of output `idx` for each message's stamp.
+fn time_output<T>(
+    node: &mut Node,
+    (ns, name): (&str, &str),
+    qos: &QosProfile,
+    idx: usize,
+    timing: &Arc<Mutex<Timing>>,
+    stamp_of: fn(&T) -> i64,
+) -> anyhow::Result<()>
+where
+    T: RosMessage + DeserializeOwned + Send + Sync + 'static,
+{
+    let t = dds(node.create_topic(&Name::new(ns, name).unwrap(), type_name::<T>(), qos))?;
+    let sub = dds(node.create_subscription::<T>(&t, None))?;
+    let timing = timing.clone();
+    tokio::spawn(async move {
+        let mut s = std::pin::pin!(sub.async_stream());
+        while let Some(Ok((m, _))) = s.next().await {
+            let now = Instant::now();
+            timing.lock().unwrap().got.entry(stamp_of(&m)).or_default()[idx] = Some(now);
+        }
+    });
+    Ok(())
+}
+
+/// The frames the bench sends (one content, a new stamp each).
+struct Source {
+    camera: Publisher<Image>,
+    flow: Publisher<Image>,
+    rgb: RgbImage,
+    flow_img: FlowImage,
+    next_ms: i64,
+}
+
+impl Source {
+    /// Publishes flow then camera for the next stamp; returns the stamp key and when the
+    /// camera frame went out.
+    async fn send(&mut self) -> anyhow::Result<(i64, Instant)> {
+        self.next_ms += 100;
+        let stamp = Time::from_nanos(1_700_000_000_000_000_000 + self.next_ms * 1_000_000)?;
+        let hdr = Header::new(stamp, "camera_optical_frame");
+        let cam = image::from_rgb8(hdr.clone(), &self.rgb)?;
+        let fl = image::from_flow(hdr, &self.flow_img)?;
+        dds(self.flow.async_publish(fl).await)?;
+        let sent = Instant::now();
+        dds(self.camera.async_publish(cam).await)?;
+        Ok((stamp.to_nanos(), sent))
+    }
+}
+
+async fn drive(a: &Args, mut bare: Bare) -> anyhow::Result<()> {
     let (w, h) = (a.width, a.height);
-    let ctx = scenefilter_tests_free_context(DOMAIN)?;
-    let mut node = ctx
-        .new_node(
-            NodeName::new("/bench", "driver").unwrap(),
-            NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    tokio::spawn(node.spinner().map_err(|e| anyhow::anyhow!("{e:?}"))?.spin());
+    let ctx = {
+        let dp = dds(rustdds::DomainParticipantBuilder::new(DOMAIN)
+            .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
+            .build())?;
+        dds(ros2_client::Context::from_domain_participant(dp))?
+    };
+    let mut node = dds(ctx.new_node(
+        NodeName::new("/bench", "driver").unwrap(),
+        NodeOptions::new().enable_rosout(false),
+    ))?;
+    tokio::spawn(dds(node.spinner())?.spin());
     let timing = Arc::new(Mutex::new(Timing::default()));
     let sensor = QosProfile::subscription_default().history(History::KeepLast { depth: 20 });
     let reliable = QosProfile::publisher_default()
         .reliability_reliable(WhenFull::DEFAULT)
         .history(History::KeepLast { depth: 20 });
-    for (idx, (ns, name)) in [("/scenefilter", "segmentation"), ("/scenefilter", "depth")]
-        .into_iter()
-        .enumerate()
+    let image_stamp: fn(&Image) -> i64 = |m| m.header.stamp.to_nanos();
+    time_output(
+        &mut node,
+        ("/scenefilter", "segmentation"),
+        &sensor,
+        0,
+        &timing,
+        image_stamp,
+    )?;
+    time_output(
+        &mut node,
+        ("/scenefilter", "depth"),
+        &sensor,
+        1,
+        &timing,
+        image_stamp,
+    )?;
+    time_output::<Odometry>(
+        &mut node,
+        ("/scenefilter", "odom"),
+        &reliable,
+        2,
+        &timing,
+        |m| m.header.stamp.to_nanos(),
+    )?;
     {
-        let t = node
-            .create_topic(&Name::new(ns, name).unwrap(), type_name::<Image>(), &sensor)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let sub = node
-            .create_subscription::<Image>(&t, None)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let t = dds(node.create_topic(
+            &Name::new("/", "diagnostics").unwrap(),
+            type_name::<DiagnosticArray>(),
+            &reliable,
+        ))?;
+        let sub = dds(node.create_subscription::<DiagnosticArray>(&t, None))?;
         let timing = timing.clone();
         tokio::spawn(async move {
             let mut s = std::pin::pin!(sub.async_stream());
             while let Some(Ok((m, _))) = s.next().await {
-                let now = Instant::now();
-                timing
-                    .lock()
-                    .unwrap()
-                    .got
-                    .entry(m.header.stamp.to_nanos())
-                    .or_default()[idx] = Some(now);
+                timing.lock().unwrap().diagnostics.push(m);
             }
         });
     }
-    {
-        let t = node
-            .create_topic(
-                &Name::new("/scenefilter", "odom").unwrap(),
-                type_name::<Odometry>(),
-                &reliable,
-            )
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let sub = node
-            .create_subscription::<Odometry>(&t, None)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let timing = timing.clone();
-        tokio::spawn(async move {
-            let mut s = std::pin::pin!(sub.async_stream());
-            while let Some(Ok((m, _))) = s.next().await {
-                let now = Instant::now();
-                timing
-                    .lock()
-                    .unwrap()
-                    .got
-                    .entry(m.header.stamp.to_nanos())
-                    .or_default()[2] = Some(now);
-            }
-        });
-    }
-    let pub_qos = reliable.clone();
-    let cam_t = node
-        .create_topic(
-            &Name::new("/camera", "image_raw").unwrap(),
+    let mut publisher = |ns: &str, name: &str| -> anyhow::Result<Publisher<Image>> {
+        let t = dds(node.create_topic(
+            &Name::new(ns, name).unwrap(),
             type_name::<Image>(),
-            &pub_qos,
-        )
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let flow_t = node
-        .create_topic(
-            &Name::new("/camera", "optical_flow").unwrap(),
-            type_name::<Image>(),
-            &pub_qos,
-        )
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let cam_pub = node
-        .create_publisher::<Image>(&cam_t, None)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let flow_pub = node
-        .create_publisher::<Image>(&flow_t, None)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            &reliable,
+        ))?;
+        dds(node.create_publisher::<Image>(&t, None))
+    };
+    let mut src = Source {
+        camera: publisher("/camera", "image_raw")?,
+        flow: publisher("/camera", "optical_flow")?,
+        rgb: RgbImage::from_fn(w, h, |x, y| {
+            image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])
+        }),
+        flow_img: FlowImage::from_fn(w, h, |_, _| image::LumaA([1.0, 0.5])),
+        next_ms: 0,
+    };
     tokio::time::timeout(Duration::from_secs(120), async {
-        cam_pub.wait_for_subscription(&node).await;
-        flow_pub.wait_for_subscription(&node).await;
+        src.camera.wait_for_subscription(&node).await;
+        src.flow.wait_for_subscription(&node).await;
     })
     .await
     .context("perception_node did not subscribe within 120 s")?;
     tokio::time::sleep(Duration::from_secs(2)).await;
 
-    let rgb = RgbImage::from_fn(w, h, |x, y| {
-        image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])
-    });
-    let flow = FlowImage::from_fn(w, h, |_, _| image::LumaA([1.0, 0.5]));
-    let mut next_ms: i64 = 0;
-    let make = |ms: i64| {
-        let stamp = Time::from_nanos(1_700_000_000_000_000_000 + ms * 1_000_000).unwrap();
-        let hdr = Header::new(stamp, "camera_optical_frame");
-        (
-            image::from_rgb8(hdr.clone(), &rgb).unwrap(),
-            image::from_flow(hdr, &flow).unwrap(),
-            stamp.to_nanos(),
-        )
-    };
-    let complete = |timing: &Timing, key: i64| {
-        timing
-            .got
-            .get(&key)
-            .is_some_and(|g| g.iter().all(Option::is_some))
-    };
-
-    // Phase 1: one frame at a time.
+    // Phase 1, interleaved: a bare step here, then a frame through the node.
+    let (hu, wu) = (h as usize, w as usize);
+    let frame = vec![0.5f32; 3 * hu * wu];
+    let flow = vec![0.1f32; 2 * hu * wu];
+    let mut step_ms = Vec::new();
     let mut latencies = Vec::new();
-    for i in 0..a.frames {
-        next_ms += 100;
-        let (cam, fl, key) = make(next_ms);
-        flow_pub
-            .async_publish(fl)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let sent = Instant::now();
-        timing.lock().unwrap().sent.insert(key, sent);
-        cam_pub
-            .async_publish(cam)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    for i in 0..=a.frames {
+        let t = Instant::now();
+        bare.step(&frame, &flow, hu, wu)?;
+        let bare_ms = t.elapsed().as_secs_f64() * 1e3;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let (key, sent) = src.send().await?;
         let deadline = Instant::now() + Duration::from_secs(60);
-        loop {
-            if complete(&timing.lock().unwrap(), key) {
-                break;
+        let last = loop {
+            if let Some(t) = timing.lock().unwrap().complete(key) {
+                break t;
             }
             if Instant::now() > deadline {
                 bail!("frame {i}: outputs did not all arrive within 60 s");
             }
             tokio::time::sleep(Duration::from_micros(500)).await;
-        }
-        let last = {
-            let t = timing.lock().unwrap();
-            t.got[&key].iter().flatten().max().copied().unwrap()
         };
         if i > 0 {
+            // The first of each is a warm-up.
+            step_ms.push(bare_ms);
             latencies.push(last.duration_since(sent).as_secs_f64() * 1e3);
         }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let p = |q| percentile(&latencies, q).unwrap_or(f64::NAN);
+    let q = |v: &[f64], p: f64| percentile(v, p).unwrap_or(f64::NAN);
+    let (s50, e50) = (q(&step_ms, 50.0), q(&latencies, 50.0));
     println!(
-        "end-to-end latency (camera published -> segmentation, depth, odom received), n={}: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms",
+        "bare step ({} path, in this process), n={}: p50 {:.1} ms, p90 {:.1} ms",
+        a.inference,
+        step_ms.len(),
+        s50,
+        q(&step_ms, 90.0)
+    );
+    println!(
+        "end-to-end (camera published -> segmentation, depth, odom received), n={}: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms",
         latencies.len(),
-        p(50.0),
-        p(90.0),
-        p(99.0)
+        e50,
+        q(&latencies, 90.0),
+        q(&latencies, 99.0)
     );
     println!(
-        "overhead over the bare step: {:.1} ms ({:.1} %)",
-        p(50.0) - step_p50,
-        (p(50.0) / step_p50 - 1.0) * 100.0
+        "overhead over the bare step (p50, interleaved): {:.1} ms ({:.1} %)",
+        e50 - s50,
+        (e50 / s50 - 1.0) * 100.0
     );
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    if let Some(d) = timing
+        .lock()
+        .unwrap()
+        .diagnostics
+        .iter()
+        .rev()
+        .find(|d| value(d, "step_time_p50_ms").is_some())
+    {
+        println!(
+            "the node's own diagnostics (last window): step_time p50 {} ms, latency (received -> published) p50 {} ms",
+            value(d, "step_time_p50_ms").unwrap_or("?"),
+            value(d, "latency_p50_ms").unwrap_or("?")
+        );
+    }
 
     // Phase 2: fixed input rates.
+    let mut sustained = None;
     for &mult in &a.rates {
-        let rate_hz = mult * 1000.0 / p(50.0);
+        let rate_hz = mult * 1000.0 / e50;
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let n = a.frames.max(10);
         let mut keys = Vec::new();
-        let start = Instant::now();
+        let start = tokio::time::Instant::now();
         for k in 0..n {
-            next_ms += 100;
-            let (cam, fl, key) = make(next_ms);
-            let due = start + period * k as u32;
-            tokio::time::sleep_until(due.into()).await;
-            flow_pub
-                .async_publish(fl)
-                .await
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            cam_pub
-                .async_publish(cam)
-                .await
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            keys.push(key);
+            tokio::time::sleep_until(start + period * k as u32).await;
+            keys.push(src.send().await?.0);
         }
-        tokio::time::sleep(Duration::from_secs_f64(3.0 * p(50.0) / 1000.0 + 1.0)).await;
+        tokio::time::sleep(Duration::from_secs_f64(3.0 * e50 / 1000.0 + 1.0)).await;
         let t = timing.lock().unwrap();
-        let out = keys.iter().filter(|k| complete(&t, **k)).count();
+        let out = keys.iter().filter(|k| t.complete(**k).is_some()).count();
         println!(
             "input at {:.2} Hz ({:.2} x 1/latency): {} of {} frames output, {} dropped",
             rate_hz,
@@ -377,15 +443,15 @@ async fn drive(a: &Args, step_p50: f64) -> anyhow::Result<()> {
             n,
             n - out
         );
+        if out == n {
+            sustained = Some(sustained.map_or(rate_hz, |s: f64| s.max(rate_hz)));
+        }
+    }
+    match sustained {
+        Some(r) => {
+            println!("sustained without drops: {r:.2} Hz (highest rate tried with none dropped)")
+        }
+        None => println!("sustained without drops: none of the rates tried"),
     }
     Ok(())
-}
-
-/// A loopback-only context (this binary is already inside its own network namespace).
-fn scenefilter_tests_free_context(domain: u16) -> anyhow::Result<ros2_client::Context> {
-    let dp = rustdds::DomainParticipantBuilder::new(domain)
-        .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
-        .build()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    ros2_client::Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("{e:?}"))
 }
