@@ -983,7 +983,7 @@ fn log_sequence(
         height: k.height as u32,
     }
     .scaled_to(w as u32, h as u32);
-    for f in 0..clip.frames {
+    for (f, pose) in estimated.iter().enumerate().take(clip.frames) {
         let px = f * n..(f + 1) * n;
         let rgb: Vec<u8> = (0..n)
             .flat_map(|i| {
@@ -998,7 +998,7 @@ fn log_sequence(
             &clip.depth_m[px.clone()],
             &pred.depth_m[px.clone()],
             &clip.poses[f],
-            &estimated[f],
+            pose,
         );
         viz.log_waiting(FrameLog {
             frame_index: f as u64,
@@ -1017,7 +1017,7 @@ fn log_sequence(
                 data: clip.depth_m[px].to_vec(),
             }),
             camera: Some(camera),
-            pose: Some(estimated[f]),
+            pose: Some(*pose),
             ground_truth_pose: Some(clip.poses[f]),
             scalars: metrics
                 .iter()

@@ -467,3 +467,93 @@ impl LiveTruth {
         Self::lock(&self.evaluator).finish()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::FlowUse;
+    use scenefilter_msgs::builtin_interfaces::Time;
+    use scenefilter_msgs::std_msgs::Header;
+    use std::time::Duration;
+
+    fn output(stamp_ns: i64, ids: [u8; 4], depth: [f32; 4], x: f64) -> FrameOutput {
+        FrameOutput {
+            header: Header::new(Time::from_nanos(stamp_ns).unwrap(), "cam"),
+            stamp_ns,
+            input_size: (2, 2),
+            reset: None,
+            flow: FlowUse::Zero,
+            class_ids: Some(GrayImage::from_raw(2, 2, ids.to_vec()).unwrap()),
+            depth: Some(Float1Image::from_raw(2, 2, depth.to_vec()).unwrap()),
+            pose: Isometry3::translation(x, 0.0, 0.0),
+            relative: Isometry3::identity(),
+            dt: 0.1,
+            frame_in_stream: 1,
+            step_time: Duration::ZERO,
+            other_time: Duration::ZERO,
+        }
+    }
+
+    fn truth_seg(stamp_ns: i64, ids: [u8; 4]) -> Image {
+        scenefilter_msgs::image::from_mono8(
+            Header::new(Time::from_nanos(stamp_ns).unwrap(), "cam"),
+            &GrayImage::from_raw(2, 2, ids.to_vec()).unwrap(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn pairs_by_stamp_whichever_comes_first() {
+        let mut e = Evaluator::new();
+        // Frame 1: prediction first, then its truth (a perfect segmentation).
+        assert_eq!(
+            e.prediction(&output(100, [1, 1, 2, 2], [5.0; 4], 0.0)),
+            None
+        );
+        let s = e.truth_image(TruthKind::Segmentation, &truth_seg(100, [1, 1, 2, 2]));
+        let s = s.unwrap().unwrap();
+        assert_eq!((s.stamp_ns, s.miou), (100, Some(1.0)));
+        assert_eq!((s.abs_rel, s.position_error_m), (None, None));
+        // Frame 2: truth first (half the pixels wrong), then the prediction.
+        assert_eq!(
+            e.truth_image(TruthKind::Segmentation, &truth_seg(200, [1, 1, 1, 1]))
+                .unwrap(),
+            None
+        );
+        let s = e
+            .prediction(&output(200, [1, 1, 2, 2], [5.0; 4], 1.0))
+            .unwrap();
+        // Class 1: IoU 2/4; class 2: no truth, predicted twice: IoU 0.
+        assert_eq!(s.miou, Some(0.25));
+        // Truth of a stamp never predicted waits, and is never scored.
+        assert_eq!(
+            e.truth_image(TruthKind::Segmentation, &truth_seg(300, [0; 4]))
+                .unwrap(),
+            None
+        );
+        let m = e.finish().unwrap();
+        assert_eq!(m.segmentation_frames, 2);
+        assert_eq!(m.pose_frames, 0);
+        assert!(m.ate_m.is_none());
+    }
+
+    #[test]
+    fn scores_say_what_they_hold_and_bad_truth_is_named() {
+        let s = FrameScores {
+            stamp_ns: 1,
+            miou: Some(0.5),
+            position_error_m: Some(0.2),
+            ..Default::default()
+        };
+        let names: Vec<String> = s.scalars().into_iter().map(|(k, _)| k).collect();
+        assert_eq!(names, ["miou", "position_error_m"]);
+        let mut e = Evaluator::new();
+        let mut depth_as_seg = truth_seg(5, [0; 4]);
+        depth_as_seg.encoding = "32FC1".into();
+        let err = e
+            .truth_image(TruthKind::Segmentation, &depth_as_seg)
+            .unwrap_err();
+        assert!(format!("{err:#}").contains(GT_SEGMENTATION), "{err:#}");
+        assert!(!e.has_truth());
+    }
+}
