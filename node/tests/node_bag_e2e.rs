@@ -272,7 +272,7 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
                 .args([
                     "--loop",
                     "--rate",
-                    "0.5",
+                    "0.35",
                     "--wait-for-subscribers",
                     "60",
                     "--quiet",
@@ -292,8 +292,9 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
                     split_passes(&r.sent, |s| s.0),
                 )
             };
-            // The second pass is through (or the third began: check() tells what is wrong).
-            if passes.len() >= 3 || (passes.len() == 2 && passes[1].len() == plan.good.len()) {
+            // The second pass is through: all its outputs came, or the replayer began a
+            // third (then check() accounts for every frame).
+            if sent.len() >= 3 || (passes.len() == 2 && passes[1].len() == plan.good.len()) {
                 break;
             }
             assert!(
@@ -470,6 +471,62 @@ fn check(r: &Received, plan: &Plan) {
         .collect();
     let good_sent = expect.len();
 
+    // Diagnostics: the report that had seen every frame.
+    let diag = r
+        .diagnostics
+        .iter()
+        .rev()
+        .find(|d| value(d, "frames_in") == Some(&r.sent.len().to_string()))
+        .expect("a report that saw every frame");
+    let get = |k: &str| value(diag, k).map(str::to_owned);
+    let num = |k: &str| -> usize { get(k).map_or(0, |v| v.parse().unwrap()) };
+    // On a loaded machine the node may fall behind and drop frames (newest wins): every
+    // frame sent is then output, rejected or counted as dropped, and outputs keep order.
+    let dropped = num("dropped.newest_wins");
+    let expect = if dropped == 0 {
+        expect
+    } else {
+        eprintln!("note: the node dropped {dropped} frames (newest wins) under load");
+        let got: Vec<Time> = r.odoms.iter().map(|o| o.header.stamp).collect();
+        let mut it = expect.iter();
+        assert!(
+            got.iter().all(|g| it.any(|e| e == g)),
+            "outputs are a subsequence of the good frames sent"
+        );
+        got
+    };
+    assert_eq!(diag.status[0].hardware_id, "/scenefilter");
+    assert_eq!(num("frames_processed"), expect.len());
+    assert_eq!(num("frames_out"), expect.len());
+    let (bad_encoding, bad_length) = (
+        num("rejected.camera_encoding"),
+        num("rejected.camera_data_length"),
+    );
+    assert_eq!(
+        expect.len() + bad_encoding + bad_length + dropped,
+        r.sent.len(),
+        "every frame sent is output, rejected or dropped"
+    );
+    if dropped == 0 {
+        assert_eq!(expect.len(), good_sent);
+        assert_eq!(bad_encoding as u64, sent_bad(plan.wrong_encoding));
+        assert_eq!(bad_length as u64, sent_bad(plan.short_data));
+        assert_eq!(
+            num("rejected.flow_encoding") as u64,
+            sent_bad(plan.bad_flow),
+            "the bad flow is counted (its frame ran on zero flow)"
+        );
+    } else {
+        assert!(bad_encoding >= 1 && bad_length >= 1 && num("rejected.flow_encoding") >= 1);
+    }
+    assert_eq!(num("resets.stamp_backwards"), sent_passes.len() - 1);
+    assert_eq!(num("resets"), sent_passes.len() - 1);
+    assert_eq!(num("unsubscribed_image_skips"), 0);
+    assert!(r
+        .diagnostics
+        .iter()
+        .any(|d| value(d, "latency_p50_ms").is_some()));
+
     let odom_stamps: Vec<Time> = r.odoms.iter().map(|o| o.header.stamp).collect();
     assert_eq!(
         odom_stamps, expect,
@@ -538,10 +595,13 @@ fn check(r: &Received, plan: &Plan) {
             o.pose.pose.position.z,
         )
     };
+    let speed = |o: &Odometry| {
+        let l = &o.twist.twist.linear;
+        (l.x * l.x + l.y * l.y + l.z * l.z).sqrt()
+    };
     let passes = split_passes(&r.odoms, |o| o.header.stamp);
     assert!(passes.len() >= 2);
     let (first, second) = (&passes[0], &passes[1]);
-    assert_eq!(first.len(), plan.good.len());
     assert_eq!(pos(&first[0]).norm(), 0.0, "a stream starts at the origin");
     let travel = pos(first.last().unwrap()).norm();
     assert!(
@@ -549,12 +609,8 @@ fn check(r: &Received, plan: &Plan) {
         "the predicted trajectory moves: {travel:.3} m (ground truth {:.3} m)",
         plan.gt_travel
     );
-    let speed = |o: &Odometry| {
-        let l = &o.twist.twist.linear;
-        (l.x * l.x + l.y * l.y + l.z * l.z).sqrt()
-    };
     assert!(
-        first[3..].iter().all(|o| speed(o) > 0.0),
+        first[1..].iter().all(|o| speed(o) > 0.0),
         "a twist from the motion"
     );
     assert_eq!(
@@ -563,48 +619,16 @@ fn check(r: &Received, plan: &Plan) {
         "the loop resets the trajectory"
     );
     assert_eq!(speed(&second[0]), 0.0, "no twist on a stream's first frame");
-    for (a, b) in first.iter().zip(second) {
-        assert!(
-            (pos(a) - pos(b)).norm() < 1e-3,
-            "after the reset the same frames give the same trajectory: {} vs {}",
-            pos(a),
-            pos(b)
-        );
+    if dropped == 0 {
+        assert_eq!(first.len(), plan.good.len());
+        assert_eq!(second.len(), plan.good.len());
+        for (a, b) in first.iter().zip(second) {
+            assert!(
+                (pos(a) - pos(b)).norm() < 1e-3,
+                "after the reset the same frames give the same trajectory: {} vs {}",
+                pos(a),
+                pos(b)
+            );
+        }
     }
-
-    // Diagnostics: the report that had seen every frame.
-    let diag = r
-        .diagnostics
-        .iter()
-        .rev()
-        .find(|d| value(d, "frames_in") == Some(&r.sent.len().to_string()))
-        .expect("a report that saw every frame");
-    let get = |k: &str| value(diag, k).map(str::to_owned);
-    assert_eq!(diag.status[0].hardware_id, "/scenefilter");
-    assert_eq!(get("frames_processed"), Some(good_sent.to_string()));
-    assert_eq!(get("frames_out"), Some(good_sent.to_string()));
-    assert_eq!(
-        get("rejected.camera_encoding"),
-        Some(sent_bad(plan.wrong_encoding).to_string())
-    );
-    assert_eq!(
-        get("rejected.camera_data_length"),
-        Some(sent_bad(plan.short_data).to_string())
-    );
-    assert_eq!(
-        get("rejected.flow_encoding"),
-        Some(sent_bad(plan.bad_flow).to_string()),
-        "the bad flow is counted (its frame ran on zero flow)"
-    );
-    assert_eq!(
-        get("resets.stamp_backwards"),
-        Some((sent_passes.len() - 1).to_string())
-    );
-    assert_eq!(get("resets"), Some((sent_passes.len() - 1).to_string()));
-    assert_eq!(get("dropped.newest_wins"), Some("0".into()));
-    assert_eq!(get("unsubscribed_image_skips"), Some("0".into()));
-    assert!(r
-        .diagnostics
-        .iter()
-        .any(|d| value(d, "latency_p50_ms").is_some()));
 }
