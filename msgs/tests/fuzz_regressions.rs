@@ -80,3 +80,24 @@ fn sqlite_bag_with_a_non_utf8_column_name_does_not_panic() {
     assert_eq!(messages[0].log_time_ns, 5);
     assert_eq!(bag.topics()[0].name, "/clock");
 }
+
+/// The fuzzer's find (target `bag`): an unfinished MCAP file (a rosbags-written bag cut in
+/// half) whose schema record's string length prefix says 2.8 GiB. The `mcap` crate reserves
+/// that much (address space only: it is never written) before finding the record too short,
+/// which trips libFuzzer's 1 GiB allocation limit. The prefix is a u32, so this is bounded
+/// at 4 GiB; what must hold is that reading fails cleanly, naming the file.
+#[test]
+fn mcap_with_a_huge_string_length_prefix_is_a_clean_error() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz_inputs/mcap_schema_string_of_2_8_gib.mcap");
+    let outcome = within(120, move || match Bag::open(&path) {
+        Err(e) => Err(e),
+        Ok(bag) => bag.read_all().map(|m| m.len()),
+    });
+    let err = outcome.expect_err("the schema record is corrupt");
+    let text = err.to_string();
+    assert!(
+        text.contains("mcap_schema_string_of_2_8_gib.mcap"),
+        "{text}"
+    );
+}

@@ -8,21 +8,26 @@
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-macro_rules! policy_enum {
-    ($(#[$doc:meta])* $name:ident { $($variant:ident = $num:expr, $text:expr;)* }) => {
+/// The four policy enums: each variant with the lower-case name Jazzy writes, in rmw's
+/// order, so a variant's rmw integer is its position.
+macro_rules! policy_enums {
+    ($($(#[$doc:meta])* $name:ident { $($variant:ident $text:literal),* $(,)? })*) => {$(
         $(#[$doc])*
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
         pub enum $name { $($variant),* }
 
         impl $name {
+            const ALL: &'static [$name] = &[$($name::$variant),*];
             /// The rmw integer of this value.
-            pub fn as_int(self) -> u8 { match self { $($name::$variant => $num),* } }
+            pub fn as_int(self) -> u8 { self as u8 }
             /// The lower-case name Jazzy writes.
             pub fn as_str(self) -> &'static str { match self { $($name::$variant => $text),* } }
-            fn from_int(n: i64) -> Option<Self> { match n { $($num => Some($name::$variant),)* _ => None } }
+            fn from_int(n: i64) -> Option<Self> {
+                usize::try_from(n).ok().and_then(|i| Self::ALL.get(i).copied())
+            }
             fn from_name(s: &str) -> Option<Self> {
-                let lower = s.to_ascii_lowercase();
-                match lower.as_str() { $($text => Some($name::$variant),)* _ => None }
+                Self::ALL.iter().copied().find(|v| v.as_str().eq_ignore_ascii_case(s))
             }
         }
 
@@ -49,49 +54,30 @@ macro_rules! policy_enum {
                 })
             }
         }
-    };
+    )*};
 }
 
-policy_enum!(
+policy_enums! {
     /// History policy.
     History {
-        SystemDefault = 0, "system_default";
-        KeepLast = 1, "keep_last";
-        KeepAll = 2, "keep_all";
-        Unknown = 3, "unknown";
+        SystemDefault "system_default", KeepLast "keep_last", KeepAll "keep_all", Unknown "unknown",
     }
-);
-policy_enum!(
     /// Reliability policy.
     Reliability {
-        SystemDefault = 0, "system_default";
-        Reliable = 1, "reliable";
-        BestEffort = 2, "best_effort";
-        Unknown = 3, "unknown";
-        BestAvailable = 4, "best_available";
+        SystemDefault "system_default", Reliable "reliable", BestEffort "best_effort",
+        Unknown "unknown", BestAvailable "best_available",
     }
-);
-policy_enum!(
     /// Durability policy.
     Durability {
-        SystemDefault = 0, "system_default";
-        TransientLocal = 1, "transient_local";
-        Volatile = 2, "volatile";
-        Unknown = 3, "unknown";
-        BestAvailable = 4, "best_available";
+        SystemDefault "system_default", TransientLocal "transient_local", Volatile "volatile",
+        Unknown "unknown", BestAvailable "best_available",
     }
-);
-policy_enum!(
     /// Liveliness policy.
     Liveliness {
-        SystemDefault = 0, "system_default";
-        Automatic = 1, "automatic";
-        ManualByNode = 2, "manual_by_node";
-        ManualByTopic = 3, "manual_by_topic";
-        Unknown = 4, "unknown";
-        BestAvailable = 5, "best_available";
+        SystemDefault "system_default", Automatic "automatic", ManualByNode "manual_by_node",
+        ManualByTopic "manual_by_topic", Unknown "unknown", BestAvailable "best_available",
     }
-);
+}
 
 /// A QoS duration as rmw writes it: seconds and nanoseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -238,6 +224,21 @@ mod tests {
         let text = qos_to_text(&parsed);
         assert!(text.contains("reliability: best_effort"), "{text}");
         assert_eq!(parse_qos_text(&text).unwrap(), parsed);
+    }
+
+    #[test]
+    fn rmw_integers_are_the_positions() {
+        assert_eq!(History::KeepAll.as_int(), 2);
+        assert_eq!(Reliability::BestAvailable.as_int(), 4);
+        assert_eq!(Durability::Volatile.as_int(), 2);
+        assert_eq!(Liveliness::ManualByTopic.as_int(), 3);
+        assert_eq!(Liveliness::from_int(5), Some(Liveliness::BestAvailable));
+        assert_eq!(Liveliness::from_int(6), None);
+        assert_eq!(History::from_int(-1), None);
+        assert_eq!(
+            Durability::from_name("Transient_Local"),
+            Some(Durability::TransientLocal)
+        );
     }
 
     #[test]
