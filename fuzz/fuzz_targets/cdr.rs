@@ -1,0 +1,79 @@
+//! CDR of every message type in scenefilter-msgs. The first byte picks the type (index
+//! into `TYPES`, modulo its length); the rest is the CDR sample with its 4-byte header.
+//!
+//! Checks: no panic; a sample that decodes re-encodes, and the re-encoding decodes to the
+//! same bytes again (encode . decode is idempotent); `decode_value` by name agrees.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use scenefilter_msgs::bag::decode::decode_value;
+use scenefilter_msgs::{
+    builtin_interfaces, diagnostic_msgs, from_cdr, geometry_msgs, nav_msgs, rosgraph_msgs,
+    sensor_msgs, std_msgs, tf2_msgs, to_cdr, RosMessage,
+};
+
+fn check<T: RosMessage>(bytes: &[u8]) {
+    let by_name = decode_value(&T::type_name(), bytes);
+    let Ok(msg) = from_cdr::<T>(bytes) else {
+        assert!(
+            by_name.is_err(),
+            "{}: decode_value accepted what from_cdr refused",
+            T::type_name()
+        );
+        return;
+    };
+    assert!(
+        matches!(by_name, Ok(Some(_))),
+        "{}: decode_value refused what from_cdr accepted",
+        T::type_name()
+    );
+    let once = to_cdr(&msg).expect("a decoded message re-encodes");
+    let again: T = from_cdr(&once).expect("a re-encoded message decodes");
+    let twice = to_cdr(&again).expect("re-encodes");
+    assert_eq!(
+        once,
+        twice,
+        "{}: encode/decode is not idempotent",
+        T::type_name()
+    );
+}
+
+macro_rules! types {
+    ($($ty:ty),* $(,)?) => {
+        const TYPES: &[fn(&[u8])] = &[$(check::<$ty>),*];
+    };
+}
+
+// Same order as `scenefilter_msgs::bag::decode::known_types()` (the seeds rely on it).
+types![
+    builtin_interfaces::Time,
+    builtin_interfaces::Duration,
+    std_msgs::Header,
+    sensor_msgs::Image,
+    sensor_msgs::CameraInfo,
+    sensor_msgs::RegionOfInterest,
+    geometry_msgs::Vector3,
+    geometry_msgs::Point,
+    geometry_msgs::Quaternion,
+    geometry_msgs::Pose,
+    geometry_msgs::PoseStamped,
+    geometry_msgs::PoseWithCovariance,
+    geometry_msgs::Twist,
+    geometry_msgs::TwistWithCovariance,
+    geometry_msgs::Transform,
+    geometry_msgs::TransformStamped,
+    nav_msgs::Odometry,
+    nav_msgs::Path,
+    tf2_msgs::TFMessage,
+    rosgraph_msgs::Clock,
+    diagnostic_msgs::KeyValue,
+    diagnostic_msgs::DiagnosticStatus,
+    diagnostic_msgs::DiagnosticArray,
+];
+
+fuzz_target!(|data: &[u8]| {
+    let Some((&sel, rest)) = data.split_first() else {
+        return;
+    };
+    TYPES[sel as usize % TYPES.len()](rest);
+});

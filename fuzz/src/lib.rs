@@ -1,0 +1,22 @@
+//! Helpers shared by the fuzz targets.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// A scratch directory of this process (under `$TMPDIR`, best on a tmpfs such as
+/// `/dev/shm`), for decoders that read files by path.
+pub fn scratch_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("scenefilter-fuzz-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("create the scratch directory");
+        dir
+    })
+}
+
+/// Writes `bytes` to `name` in the scratch directory and returns its path.
+pub fn scratch_file(name: &str, bytes: &[u8]) -> PathBuf {
+    let path = scratch_dir().join(name);
+    std::fs::write(&path, bytes).expect("write a scratch file");
+    path
+}
