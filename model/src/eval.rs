@@ -626,6 +626,13 @@ fn better(model: Option<f64>, baseline: Option<f64>, higher_is_better: bool) -> 
 /// `trajectory.png` and `grid.png` into `options.out`.
 pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -> Result<Report> {
     let started = Instant::now();
+    if options.rerun != crate::viz::RerunSink::Off && !crate::viz::BUILT {
+        // Refused before the evaluation, not after it.
+        return Err(TrainError::Plot {
+            path: PathBuf::from("--rerun"),
+            reason: crate::viz::VizError::NotBuilt.to_string(),
+        });
+    }
     let device = crate::backend::default_device();
     if !options.weights.is_file() {
         return Err(io_error(

@@ -32,6 +32,13 @@ use nalgebra::Isometry3;
 /// The viewer's default gRPC endpoint (`rerun --serve` / the native viewer).
 pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 
+/// Whether this build logs to Rerun (the `rerun` cargo feature); without it every sink
+/// but `off` is refused ([`VizError::NotBuilt`]).
+pub const BUILT: bool = cfg!(feature = "rerun");
+
+/// How long the end of a run waits for a connected viewer to take the rest of the log.
+pub const CONNECT_FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// Frames queued for the logging thread before new ones are dropped.
 pub const QUEUE_FRAMES: usize = 8;
 
@@ -184,7 +191,10 @@ impl Visualizer {
         let (queue, frames) = sync_channel::<FrameLog>(QUEUE_FRAMES);
         let worker = std::thread::Builder::new()
             .name("rerun-log".into())
-            .spawn(move || backend::run(recording, frames))
+            .spawn({
+                let sink = sink.clone();
+                move || backend::run(recording, frames, sink)
+            })
             .map_err(|e| VizError::Rerun {
                 sink: sink.clone(),
                 message: e.to_string(),
@@ -296,7 +306,11 @@ mod backend {
         }
     }
 
-    pub fn run(rec: RecordingStream, frames: Receiver<FrameLog>) -> Result<u64, VizError> {
+    pub fn run(
+        rec: RecordingStream,
+        frames: Receiver<FrameLog>,
+        sink: RerunSink,
+    ) -> Result<u64, VizError> {
         let mut predicted: Vec<[f32; 3]> = Vec::new();
         let mut truth: Vec<[f32; 3]> = Vec::new();
         let mut logged = 0u64;
@@ -397,10 +411,20 @@ mod backend {
             }
             logged += 1;
         }
-        rec.flush_blocking().map_err(|e| VizError::Rerun {
-            sink: RerunSink::Off,
-            message: e.to_string(),
-        })?;
+        match &sink {
+            // A viewer that went away must not hold up the end of the run.
+            RerunSink::Connect(url) => {
+                if let Err(e) = rec.flush_with_timeout(super::CONNECT_FLUSH_TIMEOUT) {
+                    tracing::warn!(
+                        "rerun {url}: the viewer did not take the whole log ({e}); the run is unaffected"
+                    );
+                }
+            }
+            _ => rec.flush_blocking().map_err(|e| VizError::Rerun {
+                sink: sink.clone(),
+                message: e.to_string(),
+            })?,
+        }
         Ok(logged)
     }
 }
@@ -417,7 +441,11 @@ mod backend {
         Err(VizError::NotBuilt)
     }
 
-    pub fn run(never: Never, _frames: Receiver<FrameLog>) -> Result<u64, VizError> {
+    pub fn run(
+        never: Never,
+        _frames: Receiver<FrameLog>,
+        _sink: RerunSink,
+    ) -> Result<u64, VizError> {
         match never {}
     }
 }

@@ -324,3 +324,36 @@ fn bag_replay_logs_while_it_replays_over_dds() {
     assert!((1..=5).contains(&logged), "{err}");
     check_rrd(&rrd, 1, &["--no-prediction", "--ground-truth"]);
 }
+
+#[test]
+fn an_absent_viewer_neither_blocks_nor_fails_the_run() {
+    // Nothing listens on this port: the viewer is absent from the start.
+    let viz = Visualizer::start(
+        &RerunSink::Connect("rerun+http://127.0.0.1:9/proxy".into()),
+        "scenefilter_test",
+    )
+    .unwrap()
+    .unwrap();
+    let started = std::time::Instant::now();
+    for i in 0..50u64 {
+        viz.log(FrameLog {
+            frame_index: i,
+            rgb: Some(Plane {
+                width: 64,
+                height: 32,
+                data: vec![0u8; 64 * 32 * 3],
+            }),
+            ..Default::default()
+        });
+    }
+    let stats = viz
+        .finish()
+        .expect("an absent viewer is not an error of the run");
+    assert_eq!(stats.logged + stats.dropped, 50);
+    // Generous: the end waits at most CONNECT_FLUSH_TIMEOUT (5 s) for the viewer.
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(60),
+        "{:?}",
+        started.elapsed()
+    );
+}
