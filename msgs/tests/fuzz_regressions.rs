@@ -101,3 +101,24 @@ fn mcap_with_a_huge_string_length_prefix_is_a_clean_error() {
         "{text}"
     );
 }
+
+/// The fuzzer's find (target `bag`): an uncompressed chunk holding a record whose length
+/// is near `u64::MAX`. `mcap` 0.26 adds the 9-byte record header to it unchecked: an
+/// overflow panic with overflow checks, an out-of-range slice panic without. The reader
+/// now checks the chunk's record framing first and reports the chunk.
+#[test]
+fn mcap_chunk_record_with_an_overflowing_length_is_a_clean_error() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz_inputs/mcap_chunk_record_length_overflow.mcap");
+    let outcome = within(120, move || match Bag::open(&path) {
+        Err(e) => Err(e),
+        Ok(bag) => bag.read_all().map(|m| m.len()),
+    });
+    let err = outcome.expect_err("the chunk is corrupt");
+    let text = err.to_string();
+    assert!(
+        text.contains("mcap_chunk_record_length_overflow.mcap"),
+        "{text}"
+    );
+    assert!(text.contains("claims"), "{text}");
+}

@@ -25,6 +25,31 @@ use super::qos::parse_qos_text;
 use super::reader::{BagMessage, TopicInfo, TopicTable};
 use super::BagError;
 
+/// Checks that the records of an uncompressed chunk (opcode, u64 length, body) each fit in
+/// what is left of it. `mcap` 0.26 frames chunk records without a length limit, and a
+/// length near `u64::MAX` overflowed there and panicked (found by fuzzing).
+fn check_chunk_framing(records: &[u8]) -> Result<(), String> {
+    let mut at = 0usize;
+    while at < records.len() {
+        let left = records.len() - at;
+        if left < 9 {
+            return Err(format!(
+                "chunk: {left} stray bytes at chunk offset {at}, shorter than a record header"
+            ));
+        }
+        let len = u64::from_le_bytes(records[at + 1..at + 9].try_into().unwrap());
+        if len > (left - 9) as u64 {
+            return Err(format!(
+                "chunk: record (opcode 0x{:02x}) at chunk offset {at} claims {len} bytes, {} are left",
+                records[at],
+                left - 9
+            ));
+        }
+        at += 9 + len as usize;
+    }
+    Ok(())
+}
+
 /// The magic at the start of every MCAP file.
 pub(crate) const MCAP_MAGIC: &[u8] = mcap::MAGIC;
 
@@ -220,6 +245,9 @@ impl McapFileReader {
                 // Everything buffered that starts before this chunk can go.
                 self.watermark = self.watermark.max(header.message_start_time);
                 let mut messages = Vec::new();
+                if header.compression.is_empty() {
+                    check_chunk_framing(&data).map_err(|e| self.mcap_error(offset, e))?;
+                }
                 let inner = mcap::read::ChunkReader::new(header, &data)
                     .map_err(|e| self.mcap_error(offset, format!("chunk: {e}")))?;
                 for item in inner {
