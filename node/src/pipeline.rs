@@ -322,7 +322,7 @@ enum Engine {
     Burn {
         model: Box<SceneFilter>,
         device: burn::prelude::Device,
-        state: State,
+        state: Box<State>,
     },
 }
 
@@ -343,7 +343,7 @@ impl Engine {
             Inference::Burn => Engine::Burn {
                 model: Box::new(model),
                 device: scenefilter_model::backend::default_device(),
-                state: State::new(),
+                state: Box::new(State::new()),
             },
         }
     }

@@ -126,7 +126,7 @@ fn node_args(a: &Args) -> Vec<String> {
 /// The network's bare streaming step, as the node runs it (all decoders).
 enum Bare {
     Fast(Box<FastSceneFilter>, FastState),
-    Burn(Box<SceneFilter>, State),
+    Burn(Box<SceneFilter>, Box<State>),
 }
 
 impl Bare {
@@ -170,7 +170,7 @@ fn main() -> anyhow::Result<()> {
             Box::new(FastSceneFilter::from_model(&model)),
             FastState::new(),
         ),
-        Inference::Burn => Bare::Burn(Box::new(model), State::new()),
+        Inference::Burn => Bare::Burn(Box::new(model), Box::new(State::new())),
     };
     println!(
         "bench_node: {}x{} input, network {}, inference {}, backend {}, {} rayon threads",
