@@ -457,12 +457,28 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
             if last_listen_check.elapsed() >= Duration::from_millis(200) {
                 last_listen_check = Instant::now();
                 let l = &shared.listening;
-                let any = |p: &Publisher<Image>| p.get_subscription_count(&node) > 0;
-                l.segmentation
-                    .store(any(&publishers.segmentation), Ordering::Relaxed);
-                l.segmentation_color
-                    .store(any(&publishers.segmentation_color), Ordering::Relaxed);
-                l.depth.store(any(&publishers.depth), Ordering::Relaxed);
+                // ros2-client logs an ERROR at each count of a publisher that no reader has
+                // matched yet (5 a second per unwatched output); ask it only once discovery
+                // has seen a reader on the topic.
+                let any = |p: &Publisher<Image>, topic: &str| {
+                    node.subscription_count(&cl.resolve_topic(topic)) > 0
+                        && p.get_subscription_count(&node) > 0
+                };
+                l.segmentation.store(
+                    any(&publishers.segmentation, &params.segmentation_topic),
+                    Ordering::Relaxed,
+                );
+                l.segmentation_color.store(
+                    any(
+                        &publishers.segmentation_color,
+                        &params.segmentation_color_topic,
+                    ),
+                    Ordering::Relaxed,
+                );
+                l.depth.store(
+                    any(&publishers.depth, &params.depth_topic),
+                    Ordering::Relaxed,
+                );
             }
             if last_report.elapsed() >= period {
                 last_report = Instant::now();
