@@ -55,10 +55,11 @@ fn camera_publisher_dies_and_comes_back() {
     let stamps: Vec<i64> = (0..40).map(|i| i * 100).collect();
     write_camera_bag(&bag, &stamps, W, H);
 
-    let mut node = Proc::spawn(
-        "perception_node",
-        node_command(DOMAIN, &["flow_timeout:=0.3"]),
-    );
+    // The node's log, checked at the end: the probe listens to one image output only.
+    let log_path = tmp.path().join("node.log");
+    let mut cmd = node_command(DOMAIN, &["flow_timeout:=0.3"]);
+    cmd.stderr(std::fs::File::create(&log_path).unwrap());
+    let mut node = Proc::spawn("perception_node", cmd);
     let probe = Probe::start(DOMAIN, "watcher", true);
     let node_pid = node.pid();
 
@@ -130,6 +131,20 @@ fn camera_publisher_dies_and_comes_back() {
         .wait_timeout(Duration::from_secs(20))
         .expect("exit on SIGTERM");
     assert!(status.success(), "{status}");
+    // Outputs nobody subscribes to (segmentation/color, depth) are not an error: the node
+    // logged none (it once logged ros2-client's "not known to node" 5 times a second each).
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    // (RustDDS's own shutdown errors about multicast in a loopback-only namespace aside.)
+    let errors: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("ERROR") && (l.contains("ros2_client") || l.contains("scenefilter")))
+        .collect();
+    assert!(
+        errors.is_empty(),
+        "{} ERROR lines in the node's log, e.g. {:?}",
+        errors.len(),
+        errors.first()
+    );
 }
 
 #[test]
