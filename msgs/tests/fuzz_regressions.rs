@@ -122,3 +122,24 @@ fn mcap_chunk_record_with_an_overflowing_length_is_a_clean_error() {
     );
     assert!(text.contains("claims"), "{text}");
 }
+
+/// The fuzzer's find (target `bag`, a 10 s timeout): an unfinished MCAP file whose record
+/// claims a length under 4 GiB but far beyond the file. The reader's record limit was
+/// 4 GiB, so `mcap` zero-filled a buffer that large before finding the file short. The limit
+/// is now the file's length: the record is reported at once as running past the end.
+#[test]
+fn mcap_record_longer_than_the_file_is_reported_without_allocating_it() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz_inputs/mcap_record_longer_than_the_file.mcap");
+    let outcome = within(120, move || match Bag::open(&path) {
+        Err(e) => Err(e),
+        Ok(bag) => bag.read_all().map(|m| m.len()),
+    });
+    let err = outcome.expect_err("the file is cut");
+    let text = err.to_string();
+    assert!(
+        text.contains("mcap_record_longer_than_the_file.mcap"),
+        "{text}"
+    );
+    assert!(text.contains("past the end of the file"), "{text}");
+}

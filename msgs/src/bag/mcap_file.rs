@@ -122,8 +122,11 @@ impl McapFileReader {
             LinearReaderOptions::default()
                 .with_skip_start_magic(true)
                 .with_emit_chunks(true)
-                // A corrupt length must not make us allocate the moon.
-                .with_record_length_limit(1 << 32),
+                // A corrupt length must not make us allocate the moon: no record is longer
+                // than the file (the reader zero-fills a buffer of the length it is told).
+                .with_record_length_limit(
+                    usize::try_from(file_len.min(1 << 32)).unwrap_or(1 << 32),
+                ),
         );
         Ok(McapFileReader {
             path: path.to_owned(),
