@@ -73,9 +73,30 @@ impl SceneFilterConfig {
     /// A small network with the same structure, for tests and quick experiments: encoder
     /// 8/16 channels, ConvLSTM 16, decoders 8/8, camera encoder 8/16/16 pooled to 2x2, LSTM 32.
     pub fn tiny(num_classes: usize) -> Self {
-        let feat = 16;
+        Self::scaled(num_classes, 8, [8, 16, 16], 2, 32, 32)
+    }
+
+    /// The seed's structure with a quarter to a half of its widths (the shipped weights):
+    /// encoder 16/32, ConvLSTM 32, decoders 16/16, motion encoder 32, camera encoder
+    /// 32/64/64 pooled to 4x4, LSTM 128, camera decoder 64.
+    pub fn small(num_classes: usize) -> Self {
+        Self::scaled(num_classes, 16, [32, 64, 64], 4, 128, 64)
+    }
+
+    /// The seed's structure at base width `b`: encoder `b`/`2b`, ConvLSTM, motion encoder
+    /// and features `2b`, decoders `b`/`b`, camera encoder `camera` pooled to `pooled` x
+    /// `pooled`, an LSTM of `lstm` and a camera decoder hidden layer of `decoder_hidden`.
+    fn scaled(
+        num_classes: usize,
+        b: usize,
+        camera: [usize; 3],
+        pooled: usize,
+        lstm: usize,
+        decoder_hidden: usize,
+    ) -> Self {
+        let feat = 2 * b;
         Self::new()
-            .with_encoder(EncoderConfig::new().with_channels(vec![8, feat]))
+            .with_encoder(EncoderConfig::new().with_channels(vec![b, feat]))
             .with_geometric_filter(
                 ConvLstmConfig::new()
                     .with_in_channels(feat)
@@ -84,13 +105,13 @@ impl SceneFilterConfig {
             .with_seg_decoder(
                 SegDecoderConfig::new()
                     .with_in_channels(feat)
-                    .with_channels(vec![8, 8])
+                    .with_channels(vec![b, b])
                     .with_num_classes(num_classes),
             )
             .with_depth_decoder(
                 DepthDecoderConfig::new()
                     .with_in_channels(feat)
-                    .with_channels(vec![8, 8]),
+                    .with_channels(vec![b, b]),
             )
             .with_motion_encoder(
                 MotionEncoderConfig::new()
@@ -100,19 +121,19 @@ impl SceneFilterConfig {
             .with_camera_encoder(
                 CameraEncoderConfig::new()
                     .with_in_channels(feat)
-                    .with_channels([8, 16, 16])
-                    .with_pooled_size(2),
+                    .with_channels(camera)
+                    .with_pooled_size(pooled),
             )
             .with_ego_motion(
                 EgoMotionConfig::new()
-                    .with_in_features(16 * 4)
-                    .with_hidden(32)
-                    .with_out_features(32),
+                    .with_in_features(camera[2] * pooled * pooled)
+                    .with_hidden(lstm)
+                    .with_out_features(lstm),
             )
             .with_camera_decoder(
                 CameraDecoderConfig::new()
-                    .with_in_features(32)
-                    .with_hidden(32),
+                    .with_in_features(lstm)
+                    .with_hidden(decoder_hidden),
             )
     }
 
@@ -540,6 +561,18 @@ mod tests {
     fn seed_config_is_valid_and_tiny_is_valid() {
         SceneFilterConfig::seed().validate().unwrap();
         SceneFilterConfig::tiny(5).validate().unwrap();
+    }
+
+    #[test]
+    fn the_small_preset_is_the_shipped_weights_config() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/weights/scenefilter_default.config.json"
+        );
+        let shipped: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let small = serde_json::to_value(SceneFilterConfig::small(22)).unwrap();
+        assert_eq!(small, shipped);
     }
 
     #[test]

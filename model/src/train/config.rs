@@ -11,14 +11,6 @@ use super::{io_error, Result, TrainError};
 use crate::data::carla::{ClipConfig, SequenceKey, DEFAULT_CLIP_FRAMES};
 use crate::data::palette::NUM_CLASSES;
 use crate::loss::LossConfig;
-use crate::net::camera_decoder::CameraDecoderConfig;
-use crate::net::camera_encoder::CameraEncoderConfig;
-use crate::net::depth_decoder::DepthDecoderConfig;
-use crate::net::ego_motion::EgoMotionConfig;
-use crate::net::encoder::EncoderConfig;
-use crate::net::geometric_filter::ConvLstmConfig;
-use crate::net::motion_encoder::MotionEncoderConfig;
-use crate::net::seg_decoder::SegDecoderConfig;
 use crate::net::SceneFilterConfig;
 
 /// The seed's three training regimes.
@@ -69,57 +61,10 @@ impl ModelPreset {
                 c.seg_decoder.num_classes = num_classes;
                 c
             }
-            ModelPreset::Small => small_config(num_classes),
+            ModelPreset::Small => SceneFilterConfig::small(num_classes),
             ModelPreset::Tiny => SceneFilterConfig::tiny(num_classes),
         }
     }
-}
-
-/// The "small" preset: the seed's structure with a quarter to a half of its widths: encoder
-/// 16/32, ConvLSTM 32, decoders 16/16, motion encoder 32, camera encoder 32/64/64 pooled to
-/// 4x4, LSTM 128, camera decoder 64.
-pub fn small_config(num_classes: usize) -> SceneFilterConfig {
-    let feat = 32;
-    SceneFilterConfig::new()
-        .with_encoder(EncoderConfig::new().with_channels(vec![16, feat]))
-        .with_geometric_filter(
-            ConvLstmConfig::new()
-                .with_in_channels(feat)
-                .with_hidden_channels(feat),
-        )
-        .with_seg_decoder(
-            SegDecoderConfig::new()
-                .with_in_channels(feat)
-                .with_channels(vec![16, 16])
-                .with_num_classes(num_classes),
-        )
-        .with_depth_decoder(
-            DepthDecoderConfig::new()
-                .with_in_channels(feat)
-                .with_channels(vec![16, 16]),
-        )
-        .with_motion_encoder(
-            MotionEncoderConfig::new()
-                .with_in_channels(feat)
-                .with_out_channels(feat),
-        )
-        .with_camera_encoder(
-            CameraEncoderConfig::new()
-                .with_in_channels(feat)
-                .with_channels([32, 64, 64])
-                .with_pooled_size(4),
-        )
-        .with_ego_motion(
-            EgoMotionConfig::new()
-                .with_in_features(64 * 16)
-                .with_hidden(128)
-                .with_out_features(128),
-        )
-        .with_camera_decoder(
-            CameraDecoderConfig::new()
-                .with_in_features(128)
-                .with_hidden(64),
-        )
 }
 
 fn default_epochs() -> usize {
@@ -542,6 +487,6 @@ mod tests {
         c.backend = "tpu".into();
         let err = c.validate().unwrap_err().to_string();
         assert!(err.contains("backend"), "{err}");
-        small_config(22).validate().unwrap();
+        SceneFilterConfig::small(22).validate().unwrap();
     }
 }
