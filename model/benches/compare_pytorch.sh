@@ -5,13 +5,17 @@
 # hand (needs `pip install torch`), not by CI. Prints one line per run and the ratios.
 #
 #   bash model/benches/compare_pytorch.sh [ROUNDS] [ITERS]
+#   BENCH_STEP=path/to/bench_step bash model/benches/compare_pytorch.sh   # no build
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 rounds=${1:-2}
 iters=${2:-20}
-# The same feature set as the tests and the node (shares their release artifacts).
-cargo build --release --locked --workspace --features scenefilter-node/rerun --bin bench_step >&2
-bench=target/release/bench_step
+bench=${BENCH_STEP:-}
+if [ -z "$bench" ]; then
+    # The same feature set as the tests and the node (shares their release artifacts).
+    cargo build --release --locked --workspace --features scenefilter-node/rerun --bin bench_step >&2
+    bench=target/release/bench_step
+fi
 json_field() { python3 -c "import json,sys; print(round(json.loads(sys.stdin.read().strip().splitlines()[-1])['$1'] or 0, 1))"; }
 
 printf '%-8s %-6s %12s %12s %12s %12s %10s\n' round threads burn_ms im2col_ms fast_ms pytorch_ms fast/torch
