@@ -49,3 +49,29 @@ fn moderately_shared_pickle_still_decodes() {
     let value = pickle::from_bytes(&unhex(PICKLE_SHARED_2_POW_10)).unwrap();
     assert_eq!(leaves(&value), 1024);
 }
+
+/// The fuzzer's find (target `carla`, a timeout): a meta.pkl (numpy 2 pickle, float32
+/// extrinsics [2,4,4]) whose first matrix has 8.8e12 in its rotation part. The values are
+/// finite, so parse_meta accepts them, but nalgebra's `UnitQuaternion::from_matrix` iterates
+/// until convergence: `odom_poses` hangs (in the fuzz build and here). OPEN: bounding
+/// `from_matrix_eps` to 1000 iterations did not end it, so the hang is not (only) there;
+/// not fixed yet, hence ignored (it fails after 120 s instead of hanging).
+const META_PKL_HUGE_ROTATION_ENTRY: &str = "800495ac010000000000007d94288c0a65787472696e73696373948c166e756d70792e5f636f72652e6d756c74696172726179948c0c5f7265636f6e7374727563749493948c056e756d7079948c076e6461727261799493944b0085944301629487945294284b014b024b044b04879468058c0564747970659493948c02663494898887945294284b038c013c944e4e4e4affffffff4affffffff4b007494628943800000803f000000000000000000000000000000000000803f000000000000000000000055000000000000803f000000000000000000000000000000000000803f0000803f000000000000000000000000000000000000803f000000000000000000000000000000000000803f000000000000000000000000000000000000803f947494628c014b94680468074b008594680987945294284b014b034b038694680e8c02663894898887945294284b0368124e4e4e4affffffff4affffffff4b00749462894348000000000000f03f000000000000000000000000000000000000000000000000000000000000f03f000000000000000000000000000000000000000000000000000002000000f03f94749462752e";
+
+#[test]
+#[ignore = "open: odom_poses hangs on this meta.pkl (fuzz target carla), see fuzz/README.md"]
+fn odom_poses_of_extrinsics_with_a_huge_rotation_entry_return() {
+    let bytes = unhex(META_PKL_HUGE_ROTATION_ENTRY);
+    let meta = carla::parse_meta(&bytes, Path::new("meta.pkl"), 1024, 512).unwrap();
+    assert_eq!(meta.extrinsics.len(), 2);
+    assert!(meta.extrinsics[0].iter().any(|v| v.abs() > 1e12));
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let poses = carla::odom_poses(&meta.extrinsics, carla::ExtrinsicsConvention::CameraToWorld);
+        let _ = tx.send(poses.len());
+    });
+    let n = rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("odom_poses did not return within 120 s (hang)");
+    assert_eq!(n, 2);
+}
