@@ -11,7 +11,7 @@ use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
 use scenefilter_fuzz::scratch_file;
-use scenefilter_model::data::{carla, flo, npy, pickle};
+use scenefilter_fuzz::data::{carla, flo, npy, pickle};
 
 fn pickle_any(bytes: &[u8]) {
     let Ok(value) = pickle::from_bytes(bytes) else {

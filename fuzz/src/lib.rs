@@ -1,4 +1,11 @@
-//! Helpers shared by the fuzz targets.
+//! Helpers shared by the fuzz targets, and the CARLA dataset decoders.
+
+/// scenefilter-model's `data` module (model/src/data/), compiled here from the same source
+/// files: it uses nothing else of the model crate, and building all of it (burn) with
+/// AddressSanitizer took over an hour on the shared 2 cores.
+#[path = "../../model/src/data/mod.rs"]
+#[allow(dead_code, unused_imports, clippy::all)]
+pub mod data;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
