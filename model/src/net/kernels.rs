@@ -332,25 +332,28 @@ fn winograd_filters(weight: &[f32], cout: usize, cin: usize) -> Vec<f32> {
     u
 }
 
-/// Defines `$name` as `$generic` compiled three ways, AVX-512, AVX2 + FMA and baseline
+/// Defines `fn $name` with `$body` compiled three ways, AVX-512, AVX2 + FMA and baseline
 /// x86-64, picked at run time: the workspace builds for generic x86-64, where these
 /// arithmetic loops only vectorise to SSE2.
 macro_rules! multiversion {
-    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) = $generic:ident) => {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         $(#[$doc])*
         #[allow(clippy::too_many_arguments)]
         fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
+            fn generic($($arg: $ty),*) $body
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512($($arg: $ty),*) {
-                    $generic($($arg),*)
+                    generic($($arg),*)
                 }
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2($($arg: $ty),*) {
-                    $generic($($arg),*)
+                    generic($($arg),*)
                 }
                 if std::arch::is_x86_feature_detected!("avx512f") {
                     // SAFETY: the CPU has the features the function was compiled for.
@@ -363,7 +366,7 @@ macro_rules! multiversion {
                     return unsafe { avx2($($arg),*) };
                 }
             }
-            $generic($($arg),*)
+            generic($($arg),*)
         }
     };
 }
@@ -380,96 +383,85 @@ multiversion! {
         s1: usize,
         v: &mut [f32],
         scratch: &mut Vec<f32>,
-    ) = winograd_input_transform_generic
-}
-
-#[inline(always)]
-fn winograd_input_transform_generic(
-    inputs: &[&[f32]],
-    h: usize,
-    w: usize,
-    s0: usize,
-    s1: usize,
-    v: &mut [f32],
-    scratch: &mut Vec<f32>,
-) {
-    let hw = h * w;
-    let tw = w.div_ceil(2);
-    let n = (s1 - s0) * tw;
-    let cin: usize = inputs.iter().map(|x| x.len() / hw).sum();
-    // Each of the tile's 4 input rows split into its even and odd padded columns (padded
-    // column p is input column p - 1), so tile t reads e[t], o[t], e[t+1], o[t+1]: contiguous
-    // loads instead of stride-2 gathers. Then the rows' B^T combinations, split the same way.
-    let len = tw + 1;
-    scratch.resize(16 * len, 0.0);
-    let (split, combined) = scratch.split_at_mut(8 * len);
-    let mut c_global = 0;
-    for input in inputs {
-        for c in 0..input.len() / hw {
-            let plane = &input[c * hw..(c + 1) * hw];
-            for s in s0..s1 {
-                for (i, eo) in split.chunks_exact_mut(2 * len).enumerate() {
-                    let (e, o) = eo.split_at_mut(len);
-                    let y = (2 * s + i) as isize - 1;
-                    if !(0..h as isize).contains(&y) {
-                        e.fill(0.0);
-                        o.fill(0.0);
-                        continue;
+    ) {
+        let hw = h * w;
+        let tw = w.div_ceil(2);
+        let n = (s1 - s0) * tw;
+        let cin: usize = inputs.iter().map(|x| x.len() / hw).sum();
+        // Each of the tile's 4 input rows split into its even and odd padded columns (padded
+        // column p is input column p - 1), so tile t reads e[t], o[t], e[t+1], o[t+1]: contiguous
+        // loads instead of stride-2 gathers. Then the rows' B^T combinations, split the same way.
+        let len = tw + 1;
+        scratch.resize(16 * len, 0.0);
+        let (split, combined) = scratch.split_at_mut(8 * len);
+        let mut c_global = 0;
+        for input in inputs {
+            for c in 0..input.len() / hw {
+                let plane = &input[c * hw..(c + 1) * hw];
+                for s in s0..s1 {
+                    for (i, eo) in split.chunks_exact_mut(2 * len).enumerate() {
+                        let (e, o) = eo.split_at_mut(len);
+                        let y = (2 * s + i) as isize - 1;
+                        if !(0..h as isize).contains(&y) {
+                            e.fill(0.0);
+                            o.fill(0.0);
+                            continue;
+                        }
+                        let row = &plane[y as usize * w..][..w];
+                        e[0] = 0.0;
+                        for ((pair, od), ev) in row.chunks_exact(2).zip(o.iter_mut()).zip(&mut e[1..]) {
+                            *od = pair[0];
+                            *ev = pair[1];
+                        }
+                        let full = w / 2;
+                        if w % 2 == 1 {
+                            o[full] = row[w - 1];
+                            e[full + 1..].fill(0.0);
+                            o[full + 1..].fill(0.0);
+                        } else {
+                            e[full + 1..].fill(0.0);
+                            o[full..].fill(0.0);
+                        }
                     }
-                    let row = &plane[y as usize * w..][..w];
-                    e[0] = 0.0;
-                    for ((pair, od), ev) in row.chunks_exact(2).zip(o.iter_mut()).zip(&mut e[1..]) {
-                        *od = pair[0];
-                        *ev = pair[1];
-                    }
-                    let full = w / 2;
-                    if w % 2 == 1 {
-                        o[full] = row[w - 1];
-                        e[full + 1..].fill(0.0);
-                        o[full + 1..].fill(0.0);
-                    } else {
-                        e[full + 1..].fill(0.0);
-                        o[full..].fill(0.0);
-                    }
-                }
-                let rows: [&[f32]; 8] = std::array::from_fn(|k| &split[k * len..(k + 1) * len]);
-                for (k, t) in combined.chunks_exact_mut(len).enumerate() {
-                    // Even/odd halves of B^T rows: r0 - r2, r1 + r2, r2 - r1, r1 - r3.
-                    let (half, which) = (k % 2, k / 2);
-                    let r = |i: usize| rows[2 * i + half];
-                    let (a, b, sign) = match which {
-                        0 => (r(0), r(2), -1.0),
-                        1 => (r(1), r(2), 1.0),
-                        2 => (r(2), r(1), -1.0),
-                        _ => (r(1), r(3), -1.0),
-                    };
-                    for ((t, &a), &b) in t.iter_mut().zip(a).zip(b) {
-                        *t = a + sign * b;
-                    }
-                }
-                let base = (s - s0) * tw;
-                for i in 0..4 {
-                    let e = &combined[2 * i * len..][..len];
-                    let o = &combined[(2 * i + 1) * len..][..len];
-                    let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &o[..tw], &o[1..]);
-                    for j in 0..4 {
-                        let dst = &mut v[((i * 4 + j) * cin + c_global + c) * n + base..][..tw];
-                        // B^T across the tile's columns: a0 - a2, a1 + a2, a2 - a1, a1 - a3
-                        // with a = (e[t], o[t], e[t+1], o[t+1]).
-                        let (a, b, sign) = match j {
-                            0 => (e0, e1, -1.0),
-                            1 => (o0, e1, 1.0),
-                            2 => (e1, o0, -1.0),
-                            _ => (o0, o1, -1.0),
+                    let rows: [&[f32]; 8] = std::array::from_fn(|k| &split[k * len..(k + 1) * len]);
+                    for (k, t) in combined.chunks_exact_mut(len).enumerate() {
+                        // Even/odd halves of B^T rows: r0 - r2, r1 + r2, r2 - r1, r1 - r3.
+                        let (half, which) = (k % 2, k / 2);
+                        let r = |i: usize| rows[2 * i + half];
+                        let (a, b, sign) = match which {
+                            0 => (r(0), r(2), -1.0),
+                            1 => (r(1), r(2), 1.0),
+                            2 => (r(2), r(1), -1.0),
+                            _ => (r(1), r(3), -1.0),
                         };
-                        for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
-                            *d = a + sign * b;
+                        for ((t, &a), &b) in t.iter_mut().zip(a).zip(b) {
+                            *t = a + sign * b;
+                        }
+                    }
+                    let base = (s - s0) * tw;
+                    for i in 0..4 {
+                        let e = &combined[2 * i * len..][..len];
+                        let o = &combined[(2 * i + 1) * len..][..len];
+                        let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &o[..tw], &o[1..]);
+                        for j in 0..4 {
+                            let dst = &mut v[((i * 4 + j) * cin + c_global + c) * n + base..][..tw];
+                            // B^T across the tile's columns: a0 - a2, a1 + a2, a2 - a1, a1 - a3
+                            // with a = (e[t], o[t], e[t+1], o[t+1]).
+                            let (a, b, sign) = match j {
+                                0 => (e0, e1, -1.0),
+                                1 => (o0, e1, 1.0),
+                                2 => (e1, o0, -1.0),
+                                _ => (o0, o1, -1.0),
+                            };
+                            for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
+                                *d = a + sign * b;
+                            }
                         }
                     }
                 }
             }
+            c_global += input.len() / hw;
         }
-        c_global += input.len() / hw;
     }
 }
 
@@ -487,72 +479,58 @@ multiversion! {
         act: Act,
         plane: &mut [f32],
         scratch: &mut Vec<f32>,
-    ) = winograd_output_transform_generic
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn winograd_output_transform_generic(
-    m: &[f32],
-    o: usize,
-    cout: usize,
-    n: usize,
-    w: usize,
-    bias: f32,
-    act: Act,
-    plane: &mut [f32],
-    scratch: &mut Vec<f32>,
-) {
-    let tw = w.div_ceil(2);
-    scratch.resize(10 * tw, 0.0);
-    let (sums, pair) = scratch.split_at_mut(8 * tw);
-    let (even, odd) = pair.split_at_mut(tw);
-    let relu = act == Act::Relu;
-    for (strip, row_pair) in plane.chunks_mut(2 * w).enumerate() {
-        let mk: [&[f32]; 16] = std::array::from_fn(|k| &m[(k * cout + o) * n + strip * tw..][..tw]);
-        // A^T m: rows m0 + m1 + m2 and m1 - m2 - m3 of the 4x4 products, per column j.
-        for (k, dst) in sums.chunks_exact_mut(tw).enumerate() {
-            let (row, j) = (k / 4, k % 4);
-            let (a, b, c) = (mk[j], mk[4 + j], mk[8 + j]);
-            if row == 0 {
-                for (((d, &a), &b), &c) in dst.iter_mut().zip(a).zip(b).zip(c) {
-                    *d = a + b + c;
-                }
-            } else {
-                let c3 = mk[12 + j];
-                for (((d, &b), &c), &c3) in dst.iter_mut().zip(b).zip(c).zip(c3) {
-                    *d = b - c - c3;
-                }
-            }
-        }
-        let (top, bottom) = row_pair.split_at_mut(w.min(row_pair.len()));
-        for (row, out) in [top, bottom].into_iter().enumerate() {
-            if out.is_empty() {
-                continue;
-            }
-            let sj = |j: usize| &sums[(4 * row + j) * tw..][..tw];
-            let (s0, s1, s2, s3) = (sj(0), sj(1), sj(2), sj(3));
-            // (A^T m) A: columns s0 + s1 + s2 and s1 - s2 - s3, plus bias, then activation.
-            for ((((e, od), &a), &b), (&c, &d)) in even
-                .iter_mut()
-                .zip(odd.iter_mut())
-                .zip(s0)
-                .zip(s1)
-                .zip(s2.iter().zip(s3))
-            {
-                let (x0, x1) = (a + b + c + bias, b - c - d + bias);
-                (*e, *od) = if relu {
-                    (x0.max(0.0), x1.max(0.0))
+    ) {
+        let tw = w.div_ceil(2);
+        scratch.resize(10 * tw, 0.0);
+        let (sums, pair) = scratch.split_at_mut(8 * tw);
+        let (even, odd) = pair.split_at_mut(tw);
+        let relu = act == Act::Relu;
+        for (strip, row_pair) in plane.chunks_mut(2 * w).enumerate() {
+            let mk: [&[f32]; 16] = std::array::from_fn(|k| &m[(k * cout + o) * n + strip * tw..][..tw]);
+            // A^T m: rows m0 + m1 + m2 and m1 - m2 - m3 of the 4x4 products, per column j.
+            for (k, dst) in sums.chunks_exact_mut(tw).enumerate() {
+                let (row, j) = (k / 4, k % 4);
+                let (a, b, c) = (mk[j], mk[4 + j], mk[8 + j]);
+                if row == 0 {
+                    for (((d, &a), &b), &c) in dst.iter_mut().zip(a).zip(b).zip(c) {
+                        *d = a + b + c;
+                    }
                 } else {
-                    (x0, x1)
-                };
+                    let c3 = mk[12 + j];
+                    for (((d, &b), &c), &c3) in dst.iter_mut().zip(b).zip(c).zip(c3) {
+                        *d = b - c - c3;
+                    }
+                }
             }
-            for ((px, &e), &od) in out.chunks_exact_mut(2).zip(&*even).zip(&*odd) {
-                px[0] = e;
-                px[1] = od;
-            }
-            if w % 2 == 1 {
-                out[w - 1] = even[tw - 1];
+            let (top, bottom) = row_pair.split_at_mut(w.min(row_pair.len()));
+            for (row, out) in [top, bottom].into_iter().enumerate() {
+                if out.is_empty() {
+                    continue;
+                }
+                let sj = |j: usize| &sums[(4 * row + j) * tw..][..tw];
+                let (s0, s1, s2, s3) = (sj(0), sj(1), sj(2), sj(3));
+                // (A^T m) A: columns s0 + s1 + s2 and s1 - s2 - s3, plus bias, then activation.
+                for ((((e, od), &a), &b), (&c, &d)) in even
+                    .iter_mut()
+                    .zip(odd.iter_mut())
+                    .zip(s0)
+                    .zip(s1)
+                    .zip(s2.iter().zip(s3))
+                {
+                    let (x0, x1) = (a + b + c + bias, b - c - d + bias);
+                    (*e, *od) = if relu {
+                        (x0.max(0.0), x1.max(0.0))
+                    } else {
+                        (x0, x1)
+                    };
+                }
+                for ((px, &e), &od) in out.chunks_exact_mut(2).zip(&*even).zip(&*odd) {
+                    px[0] = e;
+                    px[1] = od;
+                }
+                if w % 2 == 1 {
+                    out[w - 1] = even[tw - 1];
+                }
             }
         }
     }
@@ -766,32 +744,21 @@ multiversion! {
         c_prev: &[f32],
         h: &mut [f32],
         c: &mut [f32],
-    ) = conv_lstm_cell_generic
-}
-
-#[inline(always)]
-fn conv_lstm_cell_generic(
-    i: &[f32],
-    f: &[f32],
-    g: &[f32],
-    o: &[f32],
-    c_prev: &[f32],
-    h: &mut [f32],
-    c: &mut [f32],
-) {
-    let n = h.len();
-    let (i, f, g, o, c_prev, c) = (
-        &i[..n],
-        &f[..n],
-        &g[..n],
-        &o[..n],
-        &c_prev[..n],
-        &mut c[..n],
-    );
-    for p in 0..n {
-        let cell = sigmoid_approx(f[p]) * c_prev[p] + sigmoid_approx(i[p]) * tanh_approx(g[p]);
-        c[p] = cell;
-        h[p] = sigmoid_approx(o[p]) * tanh_approx(cell);
+    ) {
+        let n = h.len();
+        let (i, f, g, o, c_prev, c) = (
+            &i[..n],
+            &f[..n],
+            &g[..n],
+            &o[..n],
+            &c_prev[..n],
+            &mut c[..n],
+        );
+        for p in 0..n {
+            let cell = sigmoid_approx(f[p]) * c_prev[p] + sigmoid_approx(i[p]) * tanh_approx(g[p]);
+            c[p] = cell;
+            h[p] = sigmoid_approx(o[p]) * tanh_approx(cell);
+        }
     }
 }
 
@@ -815,13 +782,10 @@ pub fn conv_lstm_update(gates: &[f32], c_prev: &[f32], h: &mut [f32], c: &mut [f
 
 multiversion! {
     /// `e^clamp(x, lo, hi)` in place.
-    fn exp_clamped(values: &mut [f32], lo: f32, hi: f32) = exp_clamped_generic
-}
-
-#[inline(always)]
-fn exp_clamped_generic(values: &mut [f32], lo: f32, hi: f32) {
-    for v in values {
-        *v = exp_approx(v.clamp(lo, hi));
+    fn exp_clamped(values: &mut [f32], lo: f32, hi: f32) {
+        for v in values {
+            *v = exp_approx(v.clamp(lo, hi));
+        }
     }
 }
 
