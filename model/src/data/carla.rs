@@ -20,7 +20,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use image::{GrayImage, RgbImage};
-use nalgebra::{Isometry3, Matrix3, Matrix4, Translation3, UnitQuaternion, Vector4};
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector4};
 
 use super::palette::class_from_carla_tag;
 use super::pickle::{self, Value};
@@ -638,7 +638,14 @@ pub enum ExtrinsicsConvention {
 /// A rigid transform from a 4x4 matrix, the rotation projected onto SO(3).
 pub fn isometry_from_matrix(m: &Matrix4<f64>) -> Isometry3<f64> {
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    let rot = UnitQuaternion::from_matrix(&r);
+    // Bounded iterations (a rotation converges in a few dozen): the fit of a matrix far
+    // from a rotation need not converge.
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
+        &r,
+        f64::EPSILON,
+        10_000,
+        Rotation3::identity(),
+    ));
     Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot)
 }
 
@@ -880,6 +887,28 @@ impl ClipDataset {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn odom_poses_of_a_matrix_far_from_a_rotation_returns() {
+        let mut far = Matrix4::identity();
+        far[(0, 1)] = 8.8e12;
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let poses = odom_poses(
+                &[Matrix4::identity(), far],
+                ExtrinsicsConvention::CameraToWorld,
+            );
+            let _ = tx.send(
+                poses
+                    .iter()
+                    .all(|p| p.rotation.quaternion().norm().is_finite()),
+            );
+        });
+        let finite = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("odom_poses did not return within 60 s");
+        assert!(finite);
+    }
 
     #[test]
     fn depth_encoding_round_trips_to_resolution() {
