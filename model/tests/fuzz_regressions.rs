@@ -53,14 +53,13 @@ fn moderately_shared_pickle_still_decodes() {
 /// The fuzzer's find (target `carla`, a timeout): a meta.pkl (numpy 2 pickle, float32
 /// extrinsics [2,4,4]) whose first matrix has 8.8e12 in its rotation part. The values are
 /// finite, so parse_meta accepts them, but nalgebra's `UnitQuaternion::from_matrix` iterates
-/// until convergence. Bounding the fit to 10,000 iterations (`isometry_from_matrix`) ends
-/// the hang for a far-from-rotation matrix (unit test in carla.rs) but not for this input:
-/// OPEN, hence ignored (it fails after 120 s instead of hanging). The reader must accept
-/// non-rigid matrices: the shared pickle fixtures hold some.
+/// until convergence: `odom_poses` hung, in the fit's perturbation loop, which never ends
+/// once the residual (~1e25) no longer changes in f64. Fixed: a matrix far from a rotation
+/// is orthonormalised by Gram-Schmidt instead. The reader must still accept non-rigid
+/// matrices: the shared pickle fixtures hold some.
 const META_PKL_HUGE_ROTATION_ENTRY: &str = "800495ac010000000000007d94288c0a65787472696e73696373948c166e756d70792e5f636f72652e6d756c74696172726179948c0c5f7265636f6e7374727563749493948c056e756d7079948c076e6461727261799493944b0085944301629487945294284b014b024b044b04879468058c0564747970659493948c02663494898887945294284b038c013c944e4e4e4affffffff4affffffff4b007494628943800000803f000000000000000000000000000000000000803f000000000000000000000055000000000000803f000000000000000000000000000000000000803f0000803f000000000000000000000000000000000000803f000000000000000000000000000000000000803f000000000000000000000000000000000000803f947494628c014b94680468074b008594680987945294284b014b034b038694680e8c02663894898887945294284b0368124e4e4e4affffffff4affffffff4b00749462894348000000000000f03f000000000000000000000000000000000000000000000000000000000000f03f000000000000000000000000000000000000000000000000000002000000f03f94749462752e";
 
 #[test]
-#[ignore = "open: odom_poses hangs on this meta.pkl (fuzz target carla), see fuzz/README.md"]
 fn odom_poses_of_extrinsics_with_a_huge_rotation_entry_return() {
     let bytes = unhex(META_PKL_HUGE_ROTATION_ENTRY);
     let meta = carla::parse_meta(&bytes, Path::new("meta.pkl"), 1024, 512).unwrap();

@@ -638,15 +638,36 @@ pub enum ExtrinsicsConvention {
 /// A rigid transform from a 4x4 matrix, the rotation projected onto SO(3).
 pub fn isometry_from_matrix(m: &Matrix4<f64>) -> Isometry3<f64> {
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    // Bounded iterations (a rotation converges in a few dozen): the fit of a matrix far
-    // from a rotation need not converge.
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
-        &r,
-        f64::EPSILON,
-        10_000,
-        Rotation3::identity(),
-    ));
+    let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+    let rot = if off < 1e-3 {
+        // The nearest rotation; nalgebra's fit converges from a near-rotation.
+        UnitQuaternion::from_matrix(&r)
+    } else {
+        // Far from any rotation (corrupt input): there nalgebra's fit can loop forever (its
+        // perturbation step stops changing the f64 residual), so orthonormalise the columns.
+        columns_to_rotation(&r)
+    };
     Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot)
+}
+
+/// Gram-Schmidt of the first two columns, the third their cross product; the identity when
+/// they are degenerate (zero, parallel or not finite).
+fn columns_to_rotation(r: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    let c0 = r.column(0).into_owned();
+    let c1 = r.column(1).into_owned();
+    let (Some(x), true) = (c0.try_normalize(1e-12), c1.iter().all(|v| v.is_finite())) else {
+        return UnitQuaternion::identity();
+    };
+    let Some(y) = (c1 - x * x.dot(&c1)).try_normalize(1e-12) else {
+        return UnitQuaternion::identity();
+    };
+    let z = x.cross(&y);
+    let basis = Matrix3::from_columns(&[x, y, z]);
+    if basis.iter().all(|v| v.is_finite()) {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(basis))
+    } else {
+        UnitQuaternion::identity()
+    }
 }
 
 /// The camera trajectory in the REP-103 odom frame: pose of each frame's camera body
