@@ -7,10 +7,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use scenefilter_msgs::bag::decode::decode_value;
-use scenefilter_msgs::{
-    builtin_interfaces, diagnostic_msgs, from_cdr, geometry_msgs, nav_msgs, rosgraph_msgs,
-    sensor_msgs, std_msgs, tf2_msgs, to_cdr, RosMessage,
-};
+use scenefilter_msgs::{from_cdr, to_cdr, RosMessage};
 
 fn check<T: RosMessage>(bytes: &[u8]) {
     let by_name = decode_value(&T::type_name(), bytes);
@@ -39,37 +36,13 @@ fn check<T: RosMessage>(bytes: &[u8]) {
 }
 
 macro_rules! types {
-    ($($ty:ty),* $(,)?) => {
+    ([$($ty:ty),* $(,)?]) => {
         const TYPES: &[fn(&[u8])] = &[$(check::<$ty>),*];
     };
 }
 
-// Same order as `scenefilter_msgs::bag::decode::known_types()` (the seeds rely on it).
-types![
-    builtin_interfaces::Time,
-    builtin_interfaces::Duration,
-    std_msgs::Header,
-    sensor_msgs::Image,
-    sensor_msgs::CameraInfo,
-    sensor_msgs::RegionOfInterest,
-    geometry_msgs::Vector3,
-    geometry_msgs::Point,
-    geometry_msgs::Quaternion,
-    geometry_msgs::Pose,
-    geometry_msgs::PoseStamped,
-    geometry_msgs::PoseWithCovariance,
-    geometry_msgs::Twist,
-    geometry_msgs::TwistWithCovariance,
-    geometry_msgs::Transform,
-    geometry_msgs::TransformStamped,
-    nav_msgs::Odometry,
-    nav_msgs::Path,
-    tf2_msgs::TFMessage,
-    rosgraph_msgs::Clock,
-    diagnostic_msgs::KeyValue,
-    diagnostic_msgs::DiagnosticStatus,
-    diagnostic_msgs::DiagnosticArray,
-];
+// In the order of `scenefilter_msgs::bag::decode::known_types()` (the seeds rely on it).
+scenefilter_msgs::for_each_message_type!(types);
 
 fuzz_target!(|data: &[u8]| {
     let Some((&sel, rest)) = data.split_first() else {

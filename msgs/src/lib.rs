@@ -38,3 +38,37 @@ pub trait RosMessage: serde::Serialize + serde::de::DeserializeOwned {
     /// after a line of 80 `=` and `MSG: pkg/Type`, as MCAP and rosbag2 store it.
     fn definition() -> String;
 }
+
+/// Calls `$m!(args..., [type, type, ...])` with every message type this crate defines, in
+/// a fixed order (that of [`bag::decode::known_types`]): the one list that the by-name
+/// decoder, the tools and the `cdr` fuzz target all dispatch on.
+#[macro_export]
+macro_rules! for_each_message_type {
+    ($m:ident $(, $arg:expr)*) => {
+        $m! { $($arg,)* [
+            $crate::builtin_interfaces::Time,
+            $crate::builtin_interfaces::Duration,
+            $crate::std_msgs::Header,
+            $crate::sensor_msgs::Image,
+            $crate::sensor_msgs::CameraInfo,
+            $crate::sensor_msgs::RegionOfInterest,
+            $crate::geometry_msgs::Vector3,
+            $crate::geometry_msgs::Point,
+            $crate::geometry_msgs::Quaternion,
+            $crate::geometry_msgs::Pose,
+            $crate::geometry_msgs::PoseStamped,
+            $crate::geometry_msgs::PoseWithCovariance,
+            $crate::geometry_msgs::Twist,
+            $crate::geometry_msgs::TwistWithCovariance,
+            $crate::geometry_msgs::Transform,
+            $crate::geometry_msgs::TransformStamped,
+            $crate::nav_msgs::Odometry,
+            $crate::nav_msgs::Path,
+            $crate::tf2_msgs::TFMessage,
+            $crate::rosgraph_msgs::Clock,
+            $crate::diagnostic_msgs::KeyValue,
+            $crate::diagnostic_msgs::DiagnosticStatus,
+            $crate::diagnostic_msgs::DiagnosticArray,
+        ] }
+    };
+}

@@ -4,10 +4,7 @@
 
 use serde_json::Value;
 
-use crate::{
-    builtin_interfaces, diagnostic_msgs, geometry_msgs, nav_msgs, rosgraph_msgs, sensor_msgs,
-    std_msgs, tf2_msgs, CdrError, RosMessage,
-};
+use crate::{CdrError, RosMessage};
 
 macro_rules! dispatch {
     ($name:expr, $bytes:expr, [$($ty:ty),* $(,)?]) => {{
@@ -20,36 +17,6 @@ macro_rules! dispatch {
         )*
         return Ok(None);
     }};
-}
-
-macro_rules! all_types {
-    ($m:ident $(, $arg:expr)*) => {
-        $m!($($arg,)* [
-            builtin_interfaces::Time,
-            builtin_interfaces::Duration,
-            std_msgs::Header,
-            sensor_msgs::Image,
-            sensor_msgs::CameraInfo,
-            sensor_msgs::RegionOfInterest,
-            geometry_msgs::Vector3,
-            geometry_msgs::Point,
-            geometry_msgs::Quaternion,
-            geometry_msgs::Pose,
-            geometry_msgs::PoseStamped,
-            geometry_msgs::PoseWithCovariance,
-            geometry_msgs::Twist,
-            geometry_msgs::TwistWithCovariance,
-            geometry_msgs::Transform,
-            geometry_msgs::TransformStamped,
-            nav_msgs::Odometry,
-            nav_msgs::Path,
-            tf2_msgs::TFMessage,
-            rosgraph_msgs::Clock,
-            diagnostic_msgs::KeyValue,
-            diagnostic_msgs::DiagnosticStatus,
-            diagnostic_msgs::DiagnosticArray,
-        ])
-    };
 }
 
 macro_rules! names_of {
@@ -69,7 +36,7 @@ pub fn normalise_type_name(type_name: &str) -> String {
 
 /// Every type name [`decode_value`] knows, `pkg/msg/Type`.
 pub fn known_types() -> Vec<String> {
-    all_types!(names_of)
+    crate::for_each_message_type!(names_of)
 }
 
 /// True when [`decode_value`] can decode this type.
@@ -82,7 +49,7 @@ pub fn is_known(type_name: &str) -> bool {
 /// type is not one this crate defines.
 pub fn decode_value(type_name: &str, cdr: &[u8]) -> Result<Option<Value>, CdrError> {
     let name = normalise_type_name(type_name);
-    all_types!(dispatch, name.as_str(), cdr)
+    crate::for_each_message_type!(dispatch, name.as_str(), cdr)
 }
 
 /// Replaces every array longer than `max` elements by its first `max` elements and a
@@ -111,6 +78,7 @@ pub fn shorten_arrays(value: &mut Value, max: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensor_msgs;
 
     #[test]
     fn decodes_by_name_and_shortens() {
