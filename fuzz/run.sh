@@ -10,13 +10,8 @@ here=$(cd "$(dirname "$0")" && pwd)
 target=${1:?usage: fuzz/run.sh TARGET [SECONDS]}
 secs=${2:-600}
 triple=x86_64-unknown-linux-gnu
-bin=""
-for dir in "$here/target/$triple/release" "$here/target/heavy/$triple/release"; do
-    if [[ -x "$dir/$target" && ( -z "$bin" || "$dir/$target" -nt "$bin" ) ]]; then
-        bin="$dir/$target"
-    fi
-done
-[[ -n "$bin" ]] || { echo "no built binary for $target (see fuzz/README.md)" >&2; exit 2; }
+bin="$here/target/$triple/release/$target"
+[[ -x "$bin" ]] || { echo "no built binary for $target (see fuzz/README.md)" >&2; exit 2; }
 mkdir -p "$here/corpus/$target" "$here/artifacts/$target" "$here/logs"
 # Decoders that read files by path write them here: a tmpfs keeps that fast.
 export TMPDIR=${TMPDIR:-/dev/shm}

@@ -10,8 +10,8 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
-use scenefilter_fuzz::scratch_file;
 use scenefilter_fuzz::data::{carla, flo, npy, pickle};
+use scenefilter_fuzz::scratch_file;
 
 fn pickle_any(bytes: &[u8]) {
     let Ok(value) = pickle::from_bytes(bytes) else {

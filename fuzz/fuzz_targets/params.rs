@@ -12,8 +12,8 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
+use scenefilter_fuzz::params::{CommandLine, ParamSet};
 use scenefilter_fuzz::scratch_file;
-use scenefilter_node::params::{CommandLine, ParamSet};
 
 fuzz_target!(|data: &[u8]| {
     let Some((&sel, rest)) = data.split_first() else {

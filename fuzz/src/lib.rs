@@ -7,6 +7,16 @@
 #[allow(dead_code, unused_imports, clippy::all)]
 pub mod data;
 
+/// scenefilter-node's parameters (node/src/params.rs) and the Rerun sink they name
+/// (model/src/viz.rs, here without the `rerun` feature), compiled from their source files
+/// for the same reason: scenefilter-node pulls burn and ros2-client.
+#[path = "../../node/src/params.rs"]
+#[allow(dead_code, unused_imports, clippy::all)]
+pub mod params;
+#[path = "../../model/src/viz.rs"]
+#[allow(dead_code, unused_imports, unexpected_cfgs, clippy::all)]
+pub mod viz;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 

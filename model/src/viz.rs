@@ -19,6 +19,9 @@
 //! counted, and the first drop is reported once. Built without the `rerun` cargo feature,
 //! [`Visualizer::start`] refuses every sink but `off` with an error that says how to
 //! enable it.
+//!
+//! Outside the `rerun` backend this file uses only std, nalgebra, thiserror and tracing: the
+//! `params` fuzz target compiles it from source (fuzz/src/lib.rs).
 
 use std::path::PathBuf;
 use std::str::FromStr;

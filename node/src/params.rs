@@ -6,6 +6,9 @@
 //!
 //! Sources apply in command-line order over the defaults, as rclcpp applies them, so a
 //! later `-p` overrides an earlier `--params-file` and vice versa.
+//!
+//! This file uses only serde_yaml, serde_json and `crate::viz::RerunSink` (model/src/viz.rs),
+//! so that the `params` fuzz target (fuzz/src/lib.rs) compiles it without burn or DDS.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -557,8 +560,9 @@ impl CommandLine {
         NodeParams::from_set(&self.params)
     }
 
-    /// The `--help` text: usage and the parameter table.
-    pub fn help_text() -> String {
+    /// The `--help` text: usage, the parameter table and `compiled_backend` (the burn
+    /// backend this binary was built with).
+    pub fn help_text(compiled_backend: &str) -> String {
         let mut s = String::from(
             "perception_node: streaming segmentation, depth and odometry for ROS 2\n\n\
              usage: perception_node [--name value ...] [--params-file F] [--random-weights]\n\
@@ -579,10 +583,7 @@ impl CommandLine {
                 if p.runtime { " [runtime]" } else { "" }
             ));
         }
-        s.push_str(&format!(
-            "\ncompiled backend: {}\n",
-            scenefilter_model::backend::backend_name()
-        ));
+        s.push_str(&format!("\ncompiled backend: {compiled_backend}\n"));
         s
     }
 }
@@ -948,7 +949,7 @@ mod tests {
         assert_eq!(cl.resolve_topic(&p.depth_topic), "/scenefilter/depth");
         assert_eq!(p.runtime.missing_flow, MissingFlow::Zero);
         assert!(!p.image_reliable);
-        assert!(CommandLine::help_text().contains("sync_slop"));
+        assert!(CommandLine::help_text("ndarray").contains("sync_slop"));
     }
 
     #[test]

@@ -11,7 +11,8 @@
 //! - [`pickle`], [`npy`], [`flo`]: the file formats (Python pickle, NumPy, Middlebury).
 //!
 //! Everything here is plain Rust data (`Vec<f32>` with explicit shapes, `image` buffers,
-//! nalgebra matrices); the trainer turns it into tensors.
+//! nalgebra matrices); the trainer turns it into tensors. Nothing here uses the rest of the
+//! crate (burn): the `carla` fuzz target compiles this module from source (fuzz/src/lib.rs).
 //!
 //! ```no_run
 //! use std::{path::Path, sync::Arc};

@@ -25,7 +25,10 @@ fn main() -> std::process::ExitCode {
 fn run() -> anyhow::Result<()> {
     let cl = CommandLine::parse(std::env::args().skip(1))?;
     if cl.help {
-        print!("{}", CommandLine::help_text());
+        print!(
+            "{}",
+            CommandLine::help_text(scenefilter_model::backend::backend_name())
+        );
         return Ok(());
     }
     let params = cl.node_params()?;
