@@ -13,27 +13,22 @@
 //! reliable), so the exact counts cannot be spoiled by a lost best-effort fragment; the
 //! image outputs keep their default best-effort QoS.
 
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
 use scenefilter_model::data::synth::{generate_sequence, SynthConfig};
 use scenefilter_msgs::bag::{BagWriter, QosProfile as BagQos, WriterOptions};
 use scenefilter_msgs::builtin_interfaces::Time;
-use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
-use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::image::{self, FlowImage, LumaA};
-use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use scenefilter_msgs::std_msgs::Header;
-use scenefilter_msgs::tf2_msgs::TFMessage;
-use scenefilter_msgs::RosMessage;
 use scenefilter_node::diagnostics::value;
+use scenefilter_tests::graph::{
+    ms_of, position as pos, reliable, speed, spin_node, stamp, subscribe, Outputs,
+};
+use scenefilter_tests::procs::Proc;
 use scenefilter_tests::{in_private_netns, loopback_context};
 
 const DOMAIN: u16 = 79;
@@ -44,16 +39,9 @@ const BAG_H: usize = 128;
 /// The shipped weights' input (their .train.json), the default output size.
 const OUT_W: u32 = 128;
 const OUT_H: u32 = 64;
-const BASE_NS: i64 = 1_700_000_000_000_000_000;
 const FRAME_ID: &str = "camera_optical_frame";
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
-}
-
-fn stamp(ms: i64) -> Time {
-    Time::from_nanos(BASE_NS + ms * 1_000_000).unwrap()
-}
+/// Keep last this many of every topic the test subscribes to.
+const DEPTH: usize = 100;
 
 /// What the bag holds, by camera stamp.
 struct Plan {
@@ -104,7 +92,7 @@ fn write_bag(dir: &Path) -> Plan {
         });
         image::from_flow(Header::new(stamp(ms), FRAME_ID), &buf).unwrap()
     };
-    let log = |ms: i64, before_us: i64| (BASE_NS + ms * 1_000_000 - before_us * 1000) as u64;
+    let log = |ms: i64, before_us: i64| (stamp(ms).to_nanos() - before_us * 1000) as u64;
     let write_frame = |w: &mut BagWriter, ms: i64, cam: Image, flow: Image| {
         let info = CameraInfo::pinhole(
             Header::new(stamp(ms), FRAME_ID),
@@ -157,61 +145,6 @@ fn write_bag(dir: &Path) -> Plan {
     plan
 }
 
-/// Kills a child if the test fails half-way.
-struct Proc(Option<Child>);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Proc {
-    fn signal(&self, sig: &str) {
-        let pid = self.0.as_ref().unwrap().id();
-        let ok = Command::new("kill")
-            .args([sig, &pid.to_string()])
-            .status()
-            .unwrap();
-        assert!(ok.success());
-    }
-
-    /// Waits for the exit; true when it exited successfully.
-    fn wait_exit(&mut self, within: Duration, what: &str) -> bool {
-        let started = Instant::now();
-        loop {
-            if let Some(status) = self.0.as_mut().unwrap().try_wait().unwrap() {
-                self.0 = None;
-                return status.success();
-            }
-            assert!(
-                started.elapsed() < within,
-                "{what}: no exit within {within:?}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
-
-#[derive(Default)]
-struct Received {
-    /// Camera frames the replayer published (our tap), in arrival order: (stamp, encoding, bytes).
-    sent: Vec<(Time, String, usize)>,
-    images: BTreeMap<&'static str, Vec<Image>>,
-    poses: Vec<PoseStamped>,
-    odoms: Vec<Odometry>,
-    tfs: Vec<TFMessage>,
-    diagnostics: Vec<DiagnosticArray>,
-}
-
-fn reliable() -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 100 })
-}
-
 #[test]
 fn bag_replay_into_the_node_on_the_shipped_weights() {
     if !in_private_netns("bag_replay_into_the_node_on_the_shipped_weights") {
@@ -221,40 +154,41 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
     let bag = tmp.path().join("town10_seq0");
     let plan = write_bag(&bag);
 
-    let node = Command::new(env!("CARGO_BIN_EXE_perception_node"))
-        .args([
-            "--ros-args",
-            "-p",
-            "input_qos:=reliable",
-            "-p",
-            "flow_timeout:=0.5",
-            "-p",
-            "diagnostics_period:=0.5",
-        ])
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-        .env_remove("SCENEFILTER_WEIGHTS")
-        .env("RUST_LOG", "info,rustdds=warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start perception_node");
-    let mut node = Proc(Some(node));
+    let mut node = Command::new(env!("CARGO_BIN_EXE_perception_node"));
+    node.args([
+        "--ros-args",
+        "-p",
+        "input_qos:=reliable",
+        "-p",
+        "flow_timeout:=0.5",
+        "-p",
+        "diagnostics_period:=0.5",
+    ])
+    .env("ROS_DOMAIN_ID", DOMAIN.to_string())
+    .env_remove("SCENEFILTER_WEIGHTS")
+    .env("RUST_LOG", "info,rustdds=warn")
+    .stdout(Stdio::null());
+    let mut node = Proc::spawn("perception_node", node);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .worker_threads(2)
         .build()
         .unwrap();
-    let rx = Arc::new(Mutex::new(Received::default()));
-    let mut replay = Proc(None);
+    let rx = Arc::new(Mutex::new(Outputs::default()));
+    // The tap: the camera frames bag_replay published (reliable, as the node's input),
+    // in arrival order.
+    let sent: Arc<Mutex<Vec<Time>>> = Arc::default();
     rt.block_on(async {
         let ctx = loopback_context(DOMAIN);
-        let mut dds = ctx
-            .new_node(
-                NodeName::new("/e2e", "bag_checker").unwrap(),
-                NodeOptions::new().enable_rosout(false),
-            )
-            .unwrap();
-        tokio::spawn(dds.spinner().unwrap().spin());
-        subscribe_all(&mut dds, &rx);
+        let mut dds = spin_node(&ctx, "/e2e", "bag_checker");
+        Outputs::subscribe_all(&mut dds, &rx, DEPTH);
+        let tap = sent.clone();
+        subscribe(
+            &mut dds,
+            "/camera/image_raw",
+            &reliable(DEPTH),
+            move |img: Image| tap.lock().unwrap().push(img.header.stamp),
+        );
         // The node is up and its reliable outputs reach us once a diagnostics report came.
         let deadline = Instant::now() + Duration::from_secs(90);
         while rx.lock().unwrap().diagnostics.is_empty() {
@@ -266,35 +200,28 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
         }
         tokio::time::sleep(Duration::from_millis(1500)).await;
 
-        replay.0 = Some(
-            Command::new(env!("CARGO_BIN_EXE_bag_replay"))
-                .arg(&bag)
-                .args([
-                    "--loop",
-                    "--rate",
-                    "0.35",
-                    "--wait-for-subscribers",
-                    "60",
-                    "--quiet",
-                ])
-                .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-                .stdout(Stdio::null())
-                .spawn()
-                .expect("start bag_replay"),
-        );
+        let mut replay = Command::new(env!("CARGO_BIN_EXE_bag_replay"));
+        replay
+            .arg(&bag)
+            .args([
+                "--loop",
+                "--rate",
+                "0.35",
+                "--wait-for-subscribers",
+                "60",
+                "--quiet",
+            ])
+            .env("ROS_DOMAIN_ID", DOMAIN.to_string())
+            .stdout(Stdio::null());
+        let mut replay = Proc::spawn("bag_replay", replay);
         // Until the second pass is through: two full passes of odometry.
         let deadline = Instant::now() + Duration::from_secs(90);
         loop {
-            let (passes, sent) = {
-                let r = rx.lock().unwrap();
-                (
-                    split_passes(&r.odoms, |o| o.header.stamp),
-                    split_passes(&r.sent, |s| s.0),
-                )
-            };
+            let passes = split_passes(&rx.lock().unwrap().odoms, |o| o.header.stamp);
+            let sent_passes = split_passes(&sent.lock().unwrap(), |s| *s);
             // The second pass is through: all its outputs came, or the replayer began a
             // third (then check() accounts for every frame).
-            if sent.len() >= 3 || (passes.len() == 2 && passes[1].len() == plan.good.len()) {
+            if sent_passes.len() >= 3 || (passes.len() == 2 && passes[1].len() == plan.good.len()) {
                 break;
             }
             assert!(
@@ -302,13 +229,13 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
                 "two passes of odometry did not come within 90 s (got {:?} per pass; \
                  the replayer sent {:?} camera frames per pass)",
                 passes.iter().map(Vec::len).collect::<Vec<_>>(),
-                sent.iter().map(Vec::len).collect::<Vec<_>>()
+                sent_passes.iter().map(Vec::len).collect::<Vec<_>>()
             );
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
-        replay.signal("-INT");
+        let status = replay.stop("INT", Duration::from_secs(15));
         assert!(
-            replay.wait_exit(Duration::from_secs(15), "bag_replay"),
+            status.success(),
             "bag_replay exited with an error on SIGINT"
         );
         // Let what is in flight land: the node's report has seen every frame we tapped,
@@ -327,7 +254,9 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
                     .last()
                     .and_then(|d| value(d, "frames_in"))
                     .and_then(|v| v.parse::<usize>().ok());
-                if frames_in == Some(r.sent.len()) && last.1.elapsed() > Duration::from_secs(2) {
+                if frames_in == Some(sent.lock().unwrap().len())
+                    && last.1.elapsed() > Duration::from_secs(2)
+                {
                     break;
                 }
             }
@@ -338,89 +267,13 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
-    node.signal("-TERM");
+    let status = node.stop("TERM", Duration::from_secs(20));
     assert!(
-        node.wait_exit(Duration::from_secs(20), "perception_node"),
+        status.success(),
         "perception_node did not exit cleanly on SIGTERM"
     );
     drop(rt);
-    check(&rx.lock().unwrap(), &plan);
-}
-
-fn subscribe_all(node: &mut Node, rx: &Arc<Mutex<Received>>) {
-    let image_qos = QosProfile::subscription_default().history(History::KeepLast { depth: 100 });
-    for topic in [
-        "/scenefilter/segmentation",
-        "/scenefilter/segmentation/color",
-        "/scenefilter/depth",
-    ] {
-        let (ns, base) = topic.rsplit_once('/').unwrap();
-        let t = node
-            .create_topic(
-                &Name::new(ns, base).unwrap(),
-                type_name::<Image>(),
-                &image_qos,
-            )
-            .unwrap();
-        let sub = node.create_subscription::<Image>(&t, None).unwrap();
-        let rx = rx.clone();
-        tokio::spawn(async move {
-            let mut s = std::pin::pin!(sub.async_stream());
-            while let Some(Ok((img, _))) = s.next().await {
-                rx.lock()
-                    .unwrap()
-                    .images
-                    .entry(topic)
-                    .or_default()
-                    .push(img);
-            }
-        });
-    }
-    // The tap: what bag_replay published (reliable, as the node's input).
-    {
-        let t = node
-            .create_topic(
-                &Name::new("/camera", "image_raw").unwrap(),
-                type_name::<Image>(),
-                &reliable(),
-            )
-            .unwrap();
-        let sub = node.create_subscription::<Image>(&t, None).unwrap();
-        let rx = rx.clone();
-        tokio::spawn(async move {
-            let mut s = std::pin::pin!(sub.async_stream());
-            while let Some(Ok((img, _))) = s.next().await {
-                rx.lock().unwrap().sent.push((
-                    img.header.stamp,
-                    img.encoding.clone(),
-                    img.data.len(),
-                ));
-            }
-        });
-    }
-    macro_rules! state_sub {
-        ($ns:expr, $name:expr, $ty:ty, $field:ident) => {{
-            let t = node
-                .create_topic(
-                    &Name::new($ns, $name).unwrap(),
-                    type_name::<$ty>(),
-                    &reliable(),
-                )
-                .unwrap();
-            let sub = node.create_subscription::<$ty>(&t, None).unwrap();
-            let rx = rx.clone();
-            tokio::spawn(async move {
-                let mut s = std::pin::pin!(sub.async_stream());
-                while let Some(Ok((m, _))) = s.next().await {
-                    rx.lock().unwrap().$field.push(m);
-                }
-            });
-        }};
-    }
-    state_sub!("/scenefilter", "pose", PoseStamped, poses);
-    state_sub!("/scenefilter", "odom", Odometry, odoms);
-    state_sub!("/", "tf", TFMessage, tfs);
-    state_sub!("/", "diagnostics", DiagnosticArray, diagnostics);
+    check(&rx.lock().unwrap(), &sent.lock().unwrap(), &plan);
 }
 
 /// Splits a sequence into passes of the bag: a new pass starts where the stamp goes back.
@@ -438,10 +291,10 @@ fn split_passes<T: Clone>(items: &[T], stamp: impl Fn(&T) -> Time) -> Vec<Vec<T>
     passes
 }
 
-fn check(r: &Received, plan: &Plan) {
-    let ms_of = |t: Time| (t.to_nanos() - BASE_NS) / 1_000_000;
+/// `r`: what the node output; `sent`: the stamps of the camera frames the replayer sent.
+fn check(r: &Outputs, sent: &[Time], plan: &Plan) {
     // What the replayer sent: passes of the whole bag (the last one may be cut short).
-    let sent_passes = split_passes(&r.sent, |s| s.0);
+    let sent_passes = split_passes(sent, |s| *s);
     assert!(
         sent_passes.len() >= 2,
         "the bag looped: {} passes sent",
@@ -454,20 +307,19 @@ fn check(r: &Received, plan: &Plan) {
         v
     };
     for (i, pass) in sent_passes.iter().enumerate() {
-        let stamps: Vec<i64> = pass.iter().map(|s| ms_of(s.0)).collect();
+        let stamps: Vec<i64> = pass.iter().map(ms_of).collect();
         assert_eq!(
             stamps,
             bag_order[..stamps.len()],
             "pass {i} sent the bag's camera frames in order"
         );
     }
-    let sent_bad = |ms: i64| r.sent.iter().filter(|s| ms_of(s.0) == ms).count() as u64;
+    let sent_bad = |ms: i64| sent.iter().filter(|s| ms_of(s) == ms).count() as u64;
     // Every good camera frame sent, in the order sent.
-    let expect: Vec<Time> = r
-        .sent
+    let expect: Vec<Time> = sent
         .iter()
-        .filter(|s| ![plan.wrong_encoding, plan.short_data].contains(&ms_of(s.0)))
-        .map(|s| s.0)
+        .filter(|s| ![plan.wrong_encoding, plan.short_data].contains(&ms_of(s)))
+        .copied()
         .collect();
     let good_sent = expect.len();
 
@@ -476,7 +328,7 @@ fn check(r: &Received, plan: &Plan) {
         .diagnostics
         .iter()
         .rev()
-        .find(|d| value(d, "frames_in") == Some(&r.sent.len().to_string()))
+        .find(|d| value(d, "frames_in") == Some(&sent.len().to_string()))
         .expect("a report that saw every frame");
     let get = |k: &str| value(diag, k).map(str::to_owned);
     let num = |k: &str| -> usize { get(k).map_or(0, |v| v.parse().unwrap()) };
@@ -504,7 +356,7 @@ fn check(r: &Received, plan: &Plan) {
     );
     assert_eq!(
         expect.len() + bad_encoding + bad_length + dropped,
-        r.sent.len(),
+        sent.len(),
         "every frame sent is output, rejected or dropped"
     );
     if dropped == 0 {
@@ -588,17 +440,6 @@ fn check(r: &Received, plan: &Plan) {
 
     // The trajectory: it moves, restarts at the origin when the bag loops, and the second
     // pass (a fresh state on the same frames) reproduces the first.
-    let pos = |o: &Odometry| {
-        nalgebra::Vector3::new(
-            o.pose.pose.position.x,
-            o.pose.pose.position.y,
-            o.pose.pose.position.z,
-        )
-    };
-    let speed = |o: &Odometry| {
-        let l = &o.twist.twist.linear;
-        (l.x * l.x + l.y * l.y + l.z * l.z).sqrt()
-    };
     let passes = split_passes(&r.odoms, |o| o.header.stamp);
     assert!(passes.len() >= 2);
     let (first, second) = (&passes[0], &passes[1]);

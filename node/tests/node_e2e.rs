@@ -6,128 +6,32 @@
 //! exit on SIGTERM.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
-use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
-use scenefilter_msgs::geometry_msgs::PoseStamped;
-use scenefilter_msgs::image::{self, FlowImage, RgbImage};
-use scenefilter_msgs::nav_msgs::Odometry;
+use scenefilter_msgs::image;
 use scenefilter_msgs::sensor_msgs::Image;
-use scenefilter_msgs::std_msgs::Header;
-use scenefilter_msgs::tf2_msgs::TFMessage;
-use scenefilter_msgs::RosMessage;
 use scenefilter_node::diagnostics::value;
+use scenefilter_tests::graph::{
+    camera, flow, position, publisher, reliable, spin_node, stamp, Outputs, IMAGE_TOPICS,
+};
+use scenefilter_tests::procs::{node_command, Proc};
 use scenefilter_tests::{in_private_netns, loopback_context};
 
 const DOMAIN: u16 = 77;
 const W: u32 = 64;
 const H: u32 = 32;
-const BASE_SEC: i32 = 1_700_000_000;
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
-}
-
-fn stamp(ms: i64) -> Time {
-    Time::from_nanos(BASE_SEC as i64 * 1_000_000_000 + ms * 1_000_000).unwrap()
-}
-
-fn camera(ms: i64) -> Image {
-    let shift = (ms / 100) as u32;
-    let rgb = RgbImage::from_fn(W, H, |x, y| {
-        image::Rgb([
-            ((x + 2 * shift) * 4) as u8,
-            (y * 8) as u8,
-            ((x ^ y) * 5) as u8,
-        ])
-    });
-    image::from_rgb8(Header::new(stamp(ms), "camera_optical_frame"), &rgb).unwrap()
-}
-
-fn flow(ms: i64) -> Image {
-    let f = FlowImage::from_fn(W, H, |_, _| image::LumaA([2.0, 0.0]));
-    image::from_flow(Header::new(stamp(ms), "camera_optical_frame"), &f).unwrap()
-}
-
-/// Kills the node if the test fails half-way.
-struct NodeProcess(Option<Child>);
-impl Drop for NodeProcess {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Every message received per topic, in arrival order.
-#[derive(Default)]
-struct Received {
-    images: BTreeMap<&'static str, Vec<Image>>,
-    poses: Vec<PoseStamped>,
-    odoms: Vec<Odometry>,
-    tfs: Vec<TFMessage>,
-    diagnostics: Vec<DiagnosticArray>,
-}
-
-fn spawn_images(node: &mut Node, topic: &'static str, rx: Arc<Mutex<Received>>) {
-    let (ns, base) = topic.rsplit_once('/').unwrap();
-    let q = QosProfile::subscription_default().history(History::KeepLast { depth: 50 });
-    let t = node
-        .create_topic(&Name::new(ns, base).unwrap(), type_name::<Image>(), &q)
-        .unwrap();
-    let sub = node.create_subscription::<Image>(&t, None).unwrap();
-    tokio::spawn(async move {
-        let mut s = std::pin::pin!(sub.async_stream());
-        while let Some(Ok((img, _))) = s.next().await {
-            rx.lock()
-                .unwrap()
-                .images
-                .entry(topic)
-                .or_default()
-                .push(img);
-        }
-    });
-}
-
-fn reliable() -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 50 })
-}
 
 #[test]
 fn node_end_to_end_over_loopback() {
     if !in_private_netns("node_end_to_end_over_loopback") {
         return;
     }
-    let child = Command::new(env!("CARGO_BIN_EXE_perception_node"))
-        .args([
-            "--random-weights",
-            "--input-width",
-            "64",
-            "--input-height",
-            "32",
-            "--ros-args",
-            "-p",
-            "flow_timeout:=0.3",
-            "-p",
-            "diagnostics_period:=0.5",
-            "-p",
-            "reset_gap:=5.0",
-        ])
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start perception_node");
-    let mut child = NodeProcess(Some(child));
+    let mut child = Proc::spawn(
+        "perception_node",
+        node_command(DOMAIN, &["flow_timeout:=0.3", "reset_gap:=5.0"]),
+    );
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .worker_threads(2)
@@ -135,84 +39,17 @@ fn node_end_to_end_over_loopback() {
         .unwrap();
     rt.block_on(exchange());
     // SIGTERM: a clean exit.
-    let pid = child.0.as_ref().unwrap().id();
-    let status = Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let started = Instant::now();
-    loop {
-        if let Some(status) = child.0.as_mut().unwrap().try_wait().unwrap() {
-            assert!(status.success(), "perception_node exited with {status}");
-            child.0 = None;
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(15),
-            "no exit within 15 s of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let status = child.stop("TERM", Duration::from_secs(15));
+    assert!(status.success(), "perception_node exited with {status}");
 }
 
 async fn exchange() {
     let ctx = loopback_context(DOMAIN);
-    let mut node = ctx
-        .new_node(
-            NodeName::new("/e2e", "player").unwrap(),
-            NodeOptions::new().enable_rosout(false),
-        )
-        .unwrap();
-    tokio::spawn(node.spinner().unwrap().spin());
-    let rx = Arc::new(Mutex::new(Received::default()));
-    for topic in [
-        "/scenefilter/segmentation",
-        "/scenefilter/segmentation/color",
-        "/scenefilter/depth",
-    ] {
-        spawn_images(&mut node, topic, rx.clone());
-    }
-    macro_rules! state_sub {
-        ($ns:expr, $name:expr, $ty:ty, $field:ident) => {{
-            let t = node
-                .create_topic(
-                    &Name::new($ns, $name).unwrap(),
-                    type_name::<$ty>(),
-                    &reliable(),
-                )
-                .unwrap();
-            let sub = node.create_subscription::<$ty>(&t, None).unwrap();
-            let rx = rx.clone();
-            tokio::spawn(async move {
-                let mut s = std::pin::pin!(sub.async_stream());
-                while let Some(Ok((m, _))) = s.next().await {
-                    rx.lock().unwrap().$field.push(m);
-                }
-            });
-        }};
-    }
-    state_sub!("/scenefilter", "pose", PoseStamped, poses);
-    state_sub!("/scenefilter", "odom", Odometry, odoms);
-    state_sub!("/", "tf", TFMessage, tfs);
-    state_sub!("/", "diagnostics", DiagnosticArray, diagnostics);
-
-    let cam_t = node
-        .create_topic(
-            &Name::new("/camera", "image_raw").unwrap(),
-            type_name::<Image>(),
-            &reliable(),
-        )
-        .unwrap();
-    let flow_t = node
-        .create_topic(
-            &Name::new("/camera", "optical_flow").unwrap(),
-            type_name::<Image>(),
-            &reliable(),
-        )
-        .unwrap();
-    let cam_pub = node.create_publisher::<Image>(&cam_t, None).unwrap();
-    let flow_pub = node.create_publisher::<Image>(&flow_t, None).unwrap();
+    let mut node = spin_node(&ctx, "/e2e", "player");
+    let rx = Arc::new(Mutex::new(Outputs::default()));
+    Outputs::subscribe_all(&mut node, &rx, 50);
+    let cam_pub = publisher::<Image>(&mut node, "/camera/image_raw", &reliable(50));
+    let flow_pub = publisher::<Image>(&mut node, "/camera/optical_flow", &reliable(50));
     tokio::time::timeout(Duration::from_secs(60), async {
         cam_pub.wait_for_subscription(&node).await;
         flow_pub.wait_for_subscription(&node).await;
@@ -241,11 +78,7 @@ async fn exchange() {
                                 v.iter().filter(|i| i.header.stamp == stamp(ms)).count()
                             })
                         };
-                        if n("/scenefilter/segmentation")
-                            + n("/scenefilter/segmentation/color")
-                            + n("/scenefilter/depth")
-                            >= 3 * times
-                        {
+                        if IMAGE_TOPICS.into_iter().map(n).sum::<usize>() >= 3 * times {
                             return;
                         }
                     }
@@ -264,24 +97,24 @@ async fn exchange() {
     let mut rejected = Vec::new();
     let mut send_good = |ms: i64| {
         good.push(ms);
-        (camera(ms), flow(ms))
+        (camera(ms, W, H), flow(ms, W, H))
     };
     let mut plan: Vec<(i64, Option<Image>, Option<Image>)> = Vec::new();
     for i in 0..6 {
         let (c, f) = send_good(i * 100);
         plan.push((i * 100, Some(c), Some(f)));
     }
-    let mut wrong_encoding = camera(600);
+    let mut wrong_encoding = camera(600, W, H);
     wrong_encoding.encoding = "32FC1".into();
     wrong_encoding.step = W * 4;
     wrong_encoding.data = vec![0; (W * H * 4) as usize];
-    plan.push((600, Some(wrong_encoding), Some(flow(600))));
+    plan.push((600, Some(wrong_encoding), Some(flow(600, W, H))));
     rejected.push(600);
     let (c, f) = send_good(700);
     plan.push((700, Some(c), Some(f)));
-    let mut short = camera(800);
+    let mut short = camera(800, W, H);
     short.data.truncate(100);
-    plan.push((800, Some(short), Some(flow(800))));
+    plan.push((800, Some(short), Some(flow(800, W, H))));
     rejected.push(800);
     let (c, f) = send_good(900);
     plan.push((900, Some(c), Some(f)));
@@ -382,13 +215,7 @@ async fn exchange() {
         .all(|t| t.transforms[0].header.frame_id == "odom"
             && t.transforms[0].child_frame_id == "camera_link"));
     // The trajectory moves, and restarts at the origin when the stamps loop.
-    let pos = |o: &Odometry| {
-        nalgebra::Vector3::new(
-            o.pose.pose.position.x,
-            o.pose.pose.position.y,
-            o.pose.pose.position.z,
-        )
-    };
+    let pos = position;
     assert_eq!(pos(&r.odoms[0]).norm(), 0.0);
     assert!(
         (pos(&r.odoms[7]) - pos(&r.odoms[0])).norm() > 0.0,

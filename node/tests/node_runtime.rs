@@ -7,140 +7,60 @@
 //!   run time with the effect seen on the next frames, `~/get_parameters` reads the new
 //!   values back, and a read-only parameter is refused with a reason.
 
-use std::collections::BTreeMap;
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
 use ros2_client::rcl_interfaces::{
     GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse,
 };
 use ros2_client::{
-    MessageTypeName, Name, Node, NodeName, NodeOptions, Parameter, ParameterValue, Publisher,
-    QosProfile, ServiceMapping, ServiceTypeName,
+    MessageTypeName, Name, Node, Parameter, ParameterValue, Publisher, ServiceMapping,
+    ServiceTypeName,
 };
-use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
-use scenefilter_msgs::image::{self, FlowImage, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
-use scenefilter_msgs::std_msgs::Header;
-use scenefilter_msgs::RosMessage;
-use scenefilter_node::diagnostics::value;
 use scenefilter_node::live::Empty;
+use scenefilter_tests::graph::{
+    camera, diag as count, flow, position as pos, publisher, record, reliable, speed, spin_node,
+    stamp, Outputs,
+};
+use scenefilter_tests::procs::{node_command, Proc};
 use scenefilter_tests::{in_private_netns, loopback_context};
 
 const DOMAIN: u16 = 81;
 const W: u32 = 64;
 const H: u32 = 32;
-const BASE_NS: i64 = 1_700_000_000_000_000_000;
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
-}
-
-fn stamp(ms: i64) -> Time {
-    Time::from_nanos(BASE_NS + ms * 1_000_000).unwrap()
-}
-
-fn camera(ms: i64) -> Image {
-    let shift = (ms / 100) as u32;
-    let rgb = RgbImage::from_fn(W, H, |x, y| {
-        image::Rgb([
-            ((x + 2 * shift) * 4) as u8,
-            (y * 8) as u8,
-            ((x ^ y) * 5) as u8,
-        ])
-    });
-    image::from_rgb8(Header::new(stamp(ms), "camera_optical_frame"), &rgb).unwrap()
-}
-
-fn flow(ms: i64) -> Image {
-    let f = FlowImage::from_fn(W, H, |_, _| image::LumaA([2.0, 0.0]));
-    image::from_flow(Header::new(stamp(ms), "camera_optical_frame"), &f).unwrap()
-}
-
-struct NodeProcess(Option<Child>);
-impl Drop for NodeProcess {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-#[derive(Default)]
-struct Received {
-    odoms: Vec<Odometry>,
-    diagnostics: Vec<DiagnosticArray>,
-    images: BTreeMap<&'static str, Vec<Time>>,
-}
-
-fn reliable() -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 50 })
-}
 
 #[test]
 fn reset_parameters_and_unsubscribed_outputs_over_dds() {
     if !in_private_netns("reset_parameters_and_unsubscribed_outputs_over_dds") {
         return;
     }
-    let child = Command::new(env!("CARGO_BIN_EXE_perception_node"))
-        .args([
-            "--random-weights",
-            "--input-width",
-            "64",
-            "--input-height",
-            "32",
-            "--ros-args",
-            "-p",
-            "flow_timeout:=0.3",
-            "-p",
-            "diagnostics_period:=0.3",
-            "-p",
-            "reset_gap:=5.0",
-        ])
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-        .env("RUST_LOG", "info,rustdds=warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start perception_node");
-    let mut child = NodeProcess(Some(child));
+    let mut child = Proc::spawn(
+        "perception_node",
+        node_command(
+            DOMAIN,
+            &[
+                "flow_timeout:=0.3",
+                "diagnostics_period:=0.3",
+                "reset_gap:=5.0",
+            ],
+        ),
+    );
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .worker_threads(2)
         .build()
         .unwrap();
     rt.block_on(exchange());
-    let pid = child.0.as_ref().unwrap().id();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()
-        .unwrap()
-        .success());
-    let started = Instant::now();
-    loop {
-        if let Some(status) = child.0.as_mut().unwrap().try_wait().unwrap() {
-            assert!(status.success(), "perception_node exited with {status}");
-            child.0 = None;
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(15),
-            "no exit within 15 s of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let status = child.stop("TERM", Duration::from_secs(15));
+    assert!(status.success(), "perception_node exited with {status}");
 }
 
 struct Player {
     node: Node,
-    rx: Arc<Mutex<Received>>,
+    rx: Arc<Mutex<Outputs>>,
     cam: Publisher<Image>,
     flow: Publisher<Image>,
 }
@@ -149,9 +69,9 @@ impl Player {
     /// Sends camera (and flow) for `ms` and waits for its odometry.
     async fn frame(&self, ms: i64, with_flow: bool) -> Odometry {
         if with_flow {
-            self.flow.async_publish(flow(ms)).await.unwrap();
+            self.flow.async_publish(flow(ms, W, H)).await.unwrap();
         }
-        self.cam.async_publish(camera(ms)).await.unwrap();
+        self.cam.async_publish(camera(ms, W, H)).await.unwrap();
         self.wait_odom(ms, Duration::from_secs(20))
             .await
             .unwrap_or_else(|| panic!("no odometry for stamp {ms} ms within 20 s"))
@@ -201,106 +121,28 @@ impl Player {
     }
 }
 
-fn subscribe_image(node: &mut Node, topic: &'static str, rx: &Arc<Mutex<Received>>) {
-    let (ns, base) = topic.rsplit_once('/').unwrap();
-    let q = QosProfile::subscription_default().history(History::KeepLast { depth: 50 });
-    let t = node
-        .create_topic(&Name::new(ns, base).unwrap(), type_name::<Image>(), &q)
-        .unwrap();
-    let sub = node.create_subscription::<Image>(&t, None).unwrap();
-    let rx = rx.clone();
-    tokio::spawn(async move {
-        let mut s = std::pin::pin!(sub.async_stream());
-        while let Some(Ok((img, _))) = s.next().await {
-            rx.lock()
-                .unwrap()
-                .images
-                .entry(topic)
-                .or_default()
-                .push(img.header.stamp);
-        }
-    });
-}
-
-fn speed(o: &Odometry) -> f64 {
-    let l = &o.twist.twist.linear;
-    (l.x * l.x + l.y * l.y + l.z * l.z).sqrt()
-}
-
-fn pos(o: &Odometry) -> nalgebra::Vector3<f64> {
-    let p = &o.pose.pose.position;
-    nalgebra::Vector3::new(p.x, p.y, p.z)
-}
-
-fn count(d: &DiagnosticArray, key: &str) -> u64 {
-    value(d, key).and_then(|v| v.parse().ok()).unwrap_or(0)
-}
-
 async fn exchange() {
     let ctx = loopback_context(DOMAIN);
-    let mut node = ctx
-        .new_node(
-            NodeName::new("/e2e", "controller").unwrap(),
-            NodeOptions::new().enable_rosout(false),
+    let mut node = spin_node(&ctx, "/e2e", "controller");
+    let rx = Arc::new(Mutex::new(Outputs::default()));
+    // Only the state outputs at first: nobody subscribes to the images.
+    record(&mut node, "/scenefilter/odom", &reliable(50), &rx, |r| {
+        &mut r.odoms
+    });
+    record(&mut node, "/diagnostics", &reliable(50), &rx, |r| {
+        &mut r.diagnostics
+    });
+    let cam = publisher::<Image>(&mut node, "/camera/image_raw", &reliable(50));
+    let flow_pub = publisher::<Image>(&mut node, "/camera/optical_flow", &reliable(50));
+    let reset_t = node
+        .create_topic(
+            &Name::new("/scenefilter", "reset").unwrap(),
+            MessageTypeName::new("std_msgs", "Empty"),
+            &reliable(50),
         )
         .unwrap();
-    tokio::spawn(node.spinner().unwrap().spin());
-    let rx = Arc::new(Mutex::new(Received::default()));
-    // Only the state outputs at first: nobody subscribes to the images.
-    for (ns, name, is_odom) in [("/scenefilter", "odom", true), ("/", "diagnostics", false)] {
-        let rx = rx.clone();
-        if is_odom {
-            let t = node
-                .create_topic(
-                    &Name::new(ns, name).unwrap(),
-                    type_name::<Odometry>(),
-                    &reliable(),
-                )
-                .unwrap();
-            let sub = node.create_subscription::<Odometry>(&t, None).unwrap();
-            tokio::spawn(async move {
-                let mut s = std::pin::pin!(sub.async_stream());
-                while let Some(Ok((m, _))) = s.next().await {
-                    rx.lock().unwrap().odoms.push(m);
-                }
-            });
-        } else {
-            let t = node
-                .create_topic(
-                    &Name::new(ns, name).unwrap(),
-                    type_name::<DiagnosticArray>(),
-                    &reliable(),
-                )
-                .unwrap();
-            let sub = node
-                .create_subscription::<DiagnosticArray>(&t, None)
-                .unwrap();
-            tokio::spawn(async move {
-                let mut s = std::pin::pin!(sub.async_stream());
-                while let Some(Ok((m, _))) = s.next().await {
-                    rx.lock().unwrap().diagnostics.push(m);
-                }
-            });
-        }
-    }
-    let topic = |node: &mut Node, ns: &str, name: &str, tn: MessageTypeName| {
-        node.create_topic(&Name::new(ns, name).unwrap(), tn, &reliable())
-            .unwrap()
-    };
-    let cam_t = topic(&mut node, "/camera", "image_raw", type_name::<Image>());
-    let flow_t = topic(&mut node, "/camera", "optical_flow", type_name::<Image>());
-    let reset_t = topic(
-        &mut node,
-        "/scenefilter",
-        "reset",
-        MessageTypeName::new("std_msgs", "Empty"),
-    );
-    let cam = node.create_publisher::<Image>(&cam_t, None).unwrap();
-    let flow_pub = node.create_publisher::<Image>(&flow_t, None).unwrap();
     let reset = node.create_publisher::<Empty>(&reset_t, None).unwrap();
-    let service_qos = QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 1 });
+    let service_qos = reliable(1);
     let set_params = node
         .create_client::<SetParametersRequest, SetParametersResponse>(
             ServiceMapping::Enhanced,
@@ -355,7 +197,7 @@ async fn exchange() {
 
     // 2. A depth subscriber comes: depth is built and sent from then on, the others not.
     let mut node = p.node;
-    subscribe_image(&mut node, "/scenefilter/depth", &rx);
+    Outputs::subscribe_image(&mut node, &rx, "/scenefilter/depth", 50);
     let p = Player { node, ..p };
     let first = ms;
     let mut consecutive = 0;
@@ -367,7 +209,7 @@ async fn exchange() {
             .unwrap()
             .images
             .get("/scenefilter/depth")
-            .is_some_and(|v| v.contains(&stamp(ms)));
+            .is_some_and(|v| v.iter().any(|i| i.header.stamp == stamp(ms)));
         ms += 100;
         consecutive = if got { consecutive + 1 } else { 0 };
         if consecutive == 3 {
@@ -380,7 +222,9 @@ async fn exchange() {
     let with_depth: Vec<bool> = {
         let r = rx.lock().unwrap();
         let depth = &r.images["/scenefilter/depth"];
-        sent.iter().map(|&m| depth.contains(&stamp(m))).collect()
+        sent.iter()
+            .map(|&m| depth.iter().any(|i| i.header.stamp == stamp(m)))
+            .collect()
     };
     let d_frames = with_depth.iter().filter(|w| **w).count() as u64;
     let first_depth = with_depth.iter().position(|w| *w).unwrap();
@@ -498,7 +342,7 @@ async fn exchange() {
         .unwrap();
     assert!(r.results[0].successful, "{}", r.results[0].reason);
     tokio::time::sleep(Duration::from_millis(200)).await;
-    p.cam.async_publish(camera(ms)).await.unwrap();
+    p.cam.async_publish(camera(ms, W, H)).await.unwrap();
     assert!(
         p.wait_odom(ms, Duration::from_secs(2)).await.is_none(),
         "missing_flow skip: a frame without flow gives nothing"

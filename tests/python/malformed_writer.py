@@ -27,19 +27,7 @@ import cyclonedds.idl.types as t
 from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 
-IMAGE = "sensor_msgs::msg::dds_::Image_"
-
-
-@dataclass
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: t.int32
-    nanosec: t.uint32
-
-
-@dataclass
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
+from ros_types import IMAGE, Header, Image, Time
 
 
 @dataclass
@@ -73,17 +61,6 @@ class BadUtf8(IdlStruct, typename=IMAGE):
 @dataclass
 class Garbage(IdlStruct, typename=IMAGE):
     blob: t.sequence[t.uint8]
-
-
-@dataclass
-class Image(IdlStruct, typename=IMAGE):
-    header: Header
-    height: t.uint32
-    width: t.uint32
-    encoding: str
-    is_bigendian: t.uint8
-    step: t.uint32
-    data: t.sequence[t.uint8]
 
 
 def header(i):

@@ -2,9 +2,14 @@
 //! flow to `perception_node` and records what comes back (odometry, segmentation stamps,
 //! diagnostics), with arrival times, so the fault and load tests can tell what the node
 //! did. Run it only inside [`crate::in_private_netns`].
+//!
+//! Also the pieces the node's own end-to-end tests build their DDS side from: the frames
+//! they send ([`stamp`], [`camera`], [`flow`]), a node of theirs ([`spin_node`]),
+//! publishers and subscribers by topic name ([`publisher`], [`subscribe`], [`record`]) and
+//! a collector of every output of the node ([`Outputs`]).
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
@@ -12,10 +17,12 @@ use ros2_client::qos::{History, WhenFull};
 use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
+use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::image::{self, FlowImage, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
+use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
 
 /// Stamps of the tests' frames: this many seconds since the epoch plus the frame's ms.
@@ -49,14 +56,159 @@ pub fn flow(ms: i64, w: u32, h: u32) -> Image {
     image::from_flow(Header::new(stamp(ms), "camera_optical_frame"), &f).unwrap()
 }
 
-fn type_name<T: RosMessage>() -> MessageTypeName {
+/// The DDS type name of a ROS message type.
+pub fn type_name<T: RosMessage>() -> MessageTypeName {
     MessageTypeName::new(T::PACKAGE, T::NAME)
 }
 
+/// Reliable, keep last `depth`.
 pub fn reliable(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::DEFAULT)
         .history(History::KeepLast { depth })
+}
+
+/// The default subscription QoS (best effort), keep last `depth`: what the node's image
+/// outputs offer.
+pub fn keep_last(depth: usize) -> QosProfile {
+    QosProfile::subscription_default().history(History::KeepLast { depth })
+}
+
+/// `/ns/base` as a ROS name (`/diagnostics` is `diagnostics` in `/`).
+pub fn topic_name(topic: &str) -> Name {
+    let (ns, base) = topic
+        .rsplit_once('/')
+        .unwrap_or_else(|| panic!("{topic}: not an absolute topic name"));
+    Name::new(if ns.is_empty() { "/" } else { ns }, base)
+        .unwrap_or_else(|e| panic!("{topic}: {e:?}"))
+}
+
+/// A node `ns`/`name` in `context` (no rosout) whose spinner runs on the current tokio
+/// runtime (call it inside one).
+pub fn spin_node(context: &ros2_client::Context, ns: &str, name: &str) -> Node {
+    let mut node = context
+        .new_node(
+            NodeName::new(ns, name).unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    tokio::spawn(node.spinner().unwrap().spin());
+    node
+}
+
+/// A publisher of `T` on `topic` (e.g. `/camera/image_raw`).
+pub fn publisher<T: RosMessage>(node: &mut Node, topic: &str, qos: &QosProfile) -> Publisher<T> {
+    let t = node
+        .create_topic(&topic_name(topic), type_name::<T>(), qos)
+        .unwrap();
+    node.create_publisher::<T>(&t, None).unwrap()
+}
+
+/// Subscribes to `topic` and calls `on_msg` with every message, in arrival order, from a
+/// task on the current tokio runtime (call it inside one). Samples that cannot be read
+/// are skipped.
+pub fn subscribe<T: RosMessage + Send + Sync + 'static>(
+    node: &mut Node,
+    topic: &str,
+    qos: &QosProfile,
+    mut on_msg: impl FnMut(T) + Send + 'static,
+) {
+    let t = node
+        .create_topic(&topic_name(topic), type_name::<T>(), qos)
+        .unwrap();
+    let sub = node.create_subscription::<T>(&t, None).unwrap();
+    tokio::spawn(async move {
+        let mut s = std::pin::pin!(sub.async_stream());
+        while let Some(item) = s.next().await {
+            if let Ok((m, _)) = item {
+                on_msg(m);
+            }
+        }
+    });
+}
+
+/// [`subscribe`], pushing every message onto the `Vec` of `*rx` that `field` picks.
+pub fn record<R: Send + 'static, T: RosMessage + Send + Sync + 'static>(
+    node: &mut Node,
+    topic: &str,
+    qos: &QosProfile,
+    rx: &Arc<Mutex<R>>,
+    field: fn(&mut R) -> &mut Vec<T>,
+) {
+    let rx = rx.clone();
+    subscribe(node, topic, qos, move |m| {
+        field(&mut rx.lock().unwrap_or_else(PoisonError::into_inner)).push(m)
+    });
+}
+
+/// The node's image outputs.
+pub const IMAGE_TOPICS: [&str; 3] = [
+    "/scenefilter/segmentation",
+    "/scenefilter/segmentation/color",
+    "/scenefilter/depth",
+];
+
+/// Every message of the node's outputs that a test received, per topic in arrival order.
+#[derive(Default)]
+pub struct Outputs {
+    /// By topic, for the image topics subscribed to.
+    pub images: BTreeMap<&'static str, Vec<Image>>,
+    pub poses: Vec<PoseStamped>,
+    pub odoms: Vec<Odometry>,
+    pub tfs: Vec<TFMessage>,
+    pub diagnostics: Vec<DiagnosticArray>,
+}
+
+impl Outputs {
+    /// Subscribes to image output `topic`, the default subscription QoS with keep last
+    /// `depth` ([`keep_last`]), into `rx.images[topic]`.
+    pub fn subscribe_image(
+        node: &mut Node,
+        rx: &Arc<Mutex<Outputs>>,
+        topic: &'static str,
+        depth: usize,
+    ) {
+        let rx = rx.clone();
+        subscribe(node, topic, &keep_last(depth), move |img: Image| {
+            rx.lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .images
+                .entry(topic)
+                .or_default()
+                .push(img)
+        });
+    }
+
+    /// Subscribes to every output: the images ([`Outputs::subscribe_image`]), and pose,
+    /// odometry, tf and diagnostics reliable with keep last `depth`.
+    pub fn subscribe_all(node: &mut Node, rx: &Arc<Mutex<Outputs>>, depth: usize) {
+        for topic in IMAGE_TOPICS {
+            Outputs::subscribe_image(node, rx, topic, depth);
+        }
+        let q = reliable(depth);
+        record(node, "/scenefilter/pose", &q, rx, |r: &mut Outputs| {
+            &mut r.poses
+        });
+        record(node, "/scenefilter/odom", &q, rx, |r: &mut Outputs| {
+            &mut r.odoms
+        });
+        record(node, "/tf", &q, rx, |r: &mut Outputs| &mut r.tfs);
+        record(node, "/diagnostics", &q, rx, |r: &mut Outputs| {
+            &mut r.diagnostics
+        });
+    }
+}
+
+/// The position of an odometry message.
+pub fn position(o: &Odometry) -> nalgebra::Vector3<f64> {
+    let p = &o.pose.pose.position;
+    nalgebra::Vector3::new(p.x, p.y, p.z)
+}
+
+/// The linear speed of an odometry message's twist.
+pub fn speed(o: &Odometry) -> f64 {
+    let l = &o.twist.twist.linear;
+    (l.x * l.x + l.y * l.y + l.z * l.z).sqrt()
 }
 
 /// Everything the probe received, with arrival times.
@@ -113,13 +265,7 @@ impl Probe {
             .unwrap();
         let context = crate::loopback_context(domain);
         let _guard = rt.enter();
-        let mut node = context
-            .new_node(
-                NodeName::new("/probe", name).unwrap(),
-                NodeOptions::new().enable_rosout(false),
-            )
-            .unwrap();
-        rt.spawn(node.spinner().unwrap().spin());
+        let mut node = spin_node(&context, "/probe", name);
         let rx = Arc::new(Mutex::new(Received::default()));
 
         let input_qos = if reliable_inputs {
@@ -129,92 +275,47 @@ impl Probe {
                 .reliability_best_effort()
                 .history(History::KeepLast { depth: 10 })
         };
-        let topic = |node: &mut Node, ns: &str, base: &str, tn: MessageTypeName, q: &QosProfile| {
-            node.create_topic(&Name::new(ns, base).unwrap(), tn, q)
-                .unwrap()
-        };
-        let cam_t = topic(
-            &mut node,
-            "/camera",
-            "image_raw",
-            type_name::<Image>(),
-            &input_qos,
-        );
-        let flow_t = topic(
-            &mut node,
-            "/camera",
-            "optical_flow",
-            type_name::<Image>(),
-            &input_qos,
-        );
-        let camera = node.create_publisher::<Image>(&cam_t, None).unwrap();
-        let flow = node.create_publisher::<Image>(&flow_t, None).unwrap();
+        let camera = publisher::<Image>(&mut node, "/camera/image_raw", &input_qos);
+        let flow = publisher::<Image>(&mut node, "/camera/optical_flow", &input_qos);
 
-        let odom_t = topic(
+        let r = rx.clone();
+        subscribe(
             &mut node,
-            "/scenefilter",
-            "odom",
-            type_name::<Odometry>(),
+            "/scenefilter/odom",
             &reliable(200),
-        );
-        let odom_sub = node.create_subscription::<Odometry>(&odom_t, None).unwrap();
-        let r = rx.clone();
-        rt.spawn(async move {
-            let mut s = std::pin::pin!(odom_sub.async_stream());
-            while let Some(item) = s.next().await {
-                if let Ok((o, _)) = item {
-                    let now = Instant::now();
-                    let mut g = r.lock().unwrap_or_else(|p| p.into_inner());
-                    if let Some(t) = g.sent_at.remove(&o.header.stamp.to_nanos()) {
-                        g.latencies_s.push(now.duration_since(t).as_secs_f64());
-                    }
-                    g.odoms.push((now, o));
+            move |o: Odometry| {
+                let now = Instant::now();
+                let mut g = r.lock().unwrap_or_else(PoisonError::into_inner);
+                if let Some(t) = g.sent_at.remove(&o.header.stamp.to_nanos()) {
+                    g.latencies_s.push(now.duration_since(t).as_secs_f64());
                 }
-            }
-        });
-        let diag_t = topic(
+                g.odoms.push((now, o));
+            },
+        );
+        let r = rx.clone();
+        subscribe(
             &mut node,
-            "/",
-            "diagnostics",
-            type_name::<DiagnosticArray>(),
+            "/diagnostics",
             &reliable(50),
+            move |d: DiagnosticArray| {
+                r.lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .diagnostics
+                    .push((Instant::now(), d))
+            },
         );
-        let diag_sub = node
-            .create_subscription::<DiagnosticArray>(&diag_t, None)
-            .unwrap();
         let r = rx.clone();
-        rt.spawn(async move {
-            let mut s = std::pin::pin!(diag_sub.async_stream());
-            while let Some(item) = s.next().await {
-                if let Ok((d, _)) = item {
-                    r.lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .diagnostics
-                        .push((Instant::now(), d));
-                }
-            }
-        });
-        let seg_q = QosProfile::subscription_default().history(History::KeepLast { depth: 50 });
-        let seg_t = topic(
+        subscribe(
             &mut node,
-            "/scenefilter",
-            "segmentation",
-            type_name::<Image>(),
-            &seg_q,
+            "/scenefilter/segmentation",
+            &keep_last(50),
+            move |img: Image| {
+                r.lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .segmentation
+                    .push((Instant::now(), img.header.stamp))
+            },
         );
-        let seg_sub = node.create_subscription::<Image>(&seg_t, None).unwrap();
-        let r = rx.clone();
-        rt.spawn(async move {
-            let mut s = std::pin::pin!(seg_sub.async_stream());
-            while let Some(item) = s.next().await {
-                if let Ok((img, _)) = item {
-                    r.lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .segmentation
-                        .push((Instant::now(), img.header.stamp));
-                }
-            }
-        });
         drop(_guard);
         Probe {
             rt,
