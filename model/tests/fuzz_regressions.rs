@@ -34,6 +34,31 @@ fn pickle_with_exponentially_shared_lists_is_refused() {
     assert!(err.to_string().starts_with("seq/meta.pkl: "), "{err}");
 }
 
+/// The fuzzer's find (target `carla`, a panic after 55,902 runs): BUILD on a dict whose
+/// state is that same dict (a memo reference). The decoder borrowed the dict's RefCell
+/// mutably and immutably at once: "already mutably borrowed". Written here by hand:
+/// `{'a': 1}` (EMPTY_DICT, BINPUT 0, MARK, 'a', 1, SETITEMS), BINGET 0, BUILD, STOP.
+const PICKLE_DICT_BUILT_WITH_ITSELF: &[u8] = b"\x80\x02}q\x00(X\x01\x00\x00\x00aK\x01uh\x00b.";
+
+#[test]
+fn dict_built_with_itself_decodes_unchanged() {
+    let value = pickle::from_bytes(PICKLE_DICT_BUILT_WITH_ITSELF).unwrap();
+    let pickle::Value::Dict(entries) = value else {
+        panic!("expected a dict, found a {}", value.kind());
+    };
+    assert_eq!(
+        entries,
+        vec![(pickle::Value::Str("a".into()), pickle::Value::Int(1))],
+        "updating a dict with itself must not duplicate its entries"
+    );
+    // And the fuzzer's input itself (its first byte picks the pickle decoder).
+    let found = unhex(FUZZ_DICT_BUILT_WITH_ITSELF);
+    let _ = pickle::from_bytes(&found[1..]);
+}
+
+/// `fuzz/artifacts/carla/crash-355d83f9...`: the same BUILD among other opcodes.
+const FUZZ_DICT_BUILT_WITH_ITSELF: &str = "0080027d710028323232323232323232323232323232323232323232323232323232323232323232323232323232323232323232323232323232323232323232323262797465730a7104580100000062710558ffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffff62756185710e52710f752e";
+
 /// The same built ten times (`x = [x, x]`), pickled by Python: 1024 leaves once copied.
 const PICKLE_SHARED_2_POW_10: &str = "80025d7100285d7101285d7102285d7103285d7104285d7105285d7106285d7107285d7108285d7109285d710a680a656809656808656807656806656805656804656803656802656801652e";
 

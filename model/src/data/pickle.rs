@@ -484,8 +484,12 @@ impl<'a> Machine<'a> {
                         Obj::Instance(inst) => inst.borrow_mut().state = Some(state),
                         Obj::Dict(d) => {
                             // BUILD on a dict subclass instance: the state is its __dict__.
+                            // A dict updated with itself is unchanged (and borrowing it
+                            // twice would panic).
                             if let Obj::Dict(s) = &state {
-                                d.borrow_mut().extend(s.borrow().iter().cloned());
+                                if !Rc::ptr_eq(d, s) {
+                                    d.borrow_mut().extend(s.borrow().iter().cloned());
+                                }
                             }
                         }
                         _ => return Err(self.malformed("BUILD on an object that takes no state")),
