@@ -115,12 +115,15 @@ const MAX_DEPTH: usize = 256;
 
 /// Decodes one pickle.
 pub fn from_bytes(data: &[u8]) -> Result<Value, PickleError> {
-    let root = Machine::new(data).run()?;
+    let mut machine = Machine::new(data);
+    let root = machine.run()?;
     // Memo references (`BINGET`) share objects, which the decoded tree copies: a few bytes
     // of nested references can stand for 2^40 values. A pickle that is not shared decodes to
     // at most about one value per input byte, so the budget is generous for real files.
     let budget = std::cell::Cell::new(MIN_BUDGET + BUDGET_PER_BYTE * data.len());
-    freeze(&root, 0, &budget)
+    let value = freeze(&root, 0, &budget);
+    break_cycles([root]);
+    value
 }
 
 /// The values (nodes, array elements, string and bytes lengths) a decoded pickle may hold
@@ -143,6 +146,53 @@ struct Machine<'a> {
     stack: Vec<Obj>,
     marks: Vec<usize>,
     memo: HashMap<u32, Obj>,
+}
+
+/// What is left on the stack and in the memo is freed through [`break_cycles`].
+impl Drop for Machine<'_> {
+    fn drop(&mut self) {
+        let memo = std::mem::take(&mut self.memo).into_values();
+        break_cycles(self.stack.drain(..).chain(memo));
+    }
+}
+
+/// Empties every container reachable from `roots`. Memo references and DUP can make a
+/// container hold itself (`x = []; x.append(x)`): a cycle of `Rc`s that is never freed,
+/// one leak per such pickle in a process that reads many (found by the `carla` fuzz
+/// target). Each object is visited once, so shared tuples cost no more than their count.
+fn break_cycles(roots: impl IntoIterator<Item = Obj>) {
+    let mut seen = std::collections::HashSet::new();
+    let mut todo: Vec<Obj> = roots.into_iter().collect();
+    while let Some(obj) = todo.pop() {
+        match obj {
+            Obj::List(l) | Obj::Set(l) => {
+                if seen.insert(Rc::as_ptr(&l) as *const ()) {
+                    todo.append(&mut l.borrow_mut());
+                }
+            }
+            Obj::Dict(d) => {
+                if seen.insert(Rc::as_ptr(&d) as *const ()) {
+                    for (k, v) in std::mem::take(&mut *d.borrow_mut()) {
+                        todo.push(k);
+                        todo.push(v);
+                    }
+                }
+            }
+            Obj::Tuple(t) => {
+                if seen.insert(Rc::as_ptr(&t) as *const ()) {
+                    todo.extend(t.iter().cloned());
+                }
+            }
+            Obj::Instance(inst) => {
+                if seen.insert(Rc::as_ptr(&inst) as *const ()) {
+                    let mut inst = inst.borrow_mut();
+                    todo.push(std::mem::replace(&mut inst.args, Obj::None));
+                    todo.extend(inst.state.take());
+                }
+            }
+            _ => {}
+        }
+    }
 }
 
 impl<'a> Machine<'a> {
@@ -266,7 +316,7 @@ impl<'a> Machine<'a> {
         Ok(())
     }
 
-    fn run(mut self) -> Result<Obj, PickleError> {
+    fn run(&mut self) -> Result<Obj, PickleError> {
         loop {
             let offset = self.pos;
             let op = self.u8()?;
@@ -1192,6 +1242,43 @@ impl NdArray {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Runs `data` as `from_bytes` does, and says whether the root container (or, when the
+    /// run fails, the container at the bottom of the stack) is still alive afterwards.
+    fn container_outlives_decoding(data: &[u8]) -> bool {
+        let weak = |obj: &Obj| match obj {
+            Obj::List(l) => Rc::downgrade(l),
+            Obj::Dict(_) => panic!("use a list"),
+            other => panic!("not a container: {other:?}"),
+        };
+        let mut machine = Machine::new(data);
+        let handle = match machine.run() {
+            Ok(root) => {
+                let handle = weak(&root);
+                let budget = std::cell::Cell::new(MIN_BUDGET);
+                let _ = freeze(&root, 0, &budget);
+                break_cycles([root]);
+                handle
+            }
+            Err(_) => weak(&machine.stack[0]),
+        };
+        drop(machine);
+        handle.upgrade().is_some()
+    }
+
+    #[test]
+    fn self_containing_pickles_are_freed() {
+        // x = []; x.append(x), as Python pickles it (memo), and the same through DUP.
+        assert!(!container_outlives_decoding(b"\x80\x02]q\x00h\x00a."));
+        assert!(!container_outlives_decoding(b"\x80\x02]2a."));
+        // A list holding a dict holding the list; and an unfinished pickle (no STOP).
+        assert!(!container_outlives_decoding(
+            b"\x80\x02]q\x00}q\x01X\x01\x00\x00\x00ah\x00sa."
+        ));
+        assert!(!container_outlives_decoding(b"\x80\x02]2a"));
+        // Python refuses nothing here; the cyclic value itself is too deep to copy out.
+        assert!(from_bytes(b"\x80\x02]q\x00h\x00a.").is_err());
+    }
 
     #[test]
     fn writer_round_trips_through_reader() {
