@@ -49,6 +49,8 @@ pub struct Sources {
     pub pipeline: PipelineCounters,
     /// Image outputs skipped because nobody subscribed.
     pub unsubscribed_skips: u64,
+    /// Pose, odometry and tf messages not published because nobody reads them.
+    pub unread_state_skips: u64,
 }
 
 impl Diagnostics {
@@ -151,6 +153,7 @@ impl Diagnostics {
             "unsubscribed_image_skips",
             sources.unsubscribed_skips.to_string(),
         );
+        kv("unread_state_skips", sources.unread_state_skips.to_string());
         kv("publish_errors", self.publish_errors.to_string());
 
         let dropped: u64 = drops.values().sum();

@@ -129,12 +129,88 @@ fn node_options(initial: &ParamSet, live: Arc<LiveParams>) -> NodeOptions {
     }))
 }
 
-/// Image outputs somebody listens to (updated from the matched-subscriber counts).
-#[derive(Default)]
-struct Listening {
-    segmentation: AtomicBool,
-    segmentation_color: AtomicBool,
-    depth: AtomicBool,
+/// Which outputs somebody reads. The image decoders nobody reads are not run, and nothing
+/// is published on a topic with no reader: a reliable RustDDS 0.15 writer with no matched
+/// reader keeps every sample (up to 8192, whatever its KeepLast depth), so an unread `pose`
+/// held megabytes at the node's rate, and an unread `/diagnostics` grew for hours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Listeners {
+    segmentation: bool,
+    segmentation_color: bool,
+    depth: bool,
+    pose: bool,
+    odom: bool,
+    tf: bool,
+}
+
+impl Listeners {
+    fn named(&self) -> [(&'static str, bool); 6] {
+        [
+            ("segmentation", self.segmentation),
+            ("segmentation_color", self.segmentation_color),
+            ("depth", self.depth),
+            ("pose", self.pose),
+            ("odom", self.odom),
+            ("tf", self.tf),
+        ]
+    }
+}
+
+/// The readers of the node's outputs, asked at each frame from the participant's
+/// discovered readers (SEDP). Asked there rather than polled: a reader is in that set no
+/// later than the writer matches it, so an output a reader would have received is never
+/// held back, and a test that counts every output sees them all. (A writer's own matched
+/// count in ros2-client logs an ERROR for each ask before its first match.)
+struct Audience {
+    participant: rustdds::DomainParticipant,
+    /// DDS topic names (`rt/...`) of segmentation, its colour image, depth, pose, odom, tf.
+    outputs: [String; 6],
+    diagnostics: String,
+}
+
+impl Audience {
+    fn new(participant: rustdds::DomainParticipant, cl: &CommandLine, p: &NodeParams) -> Self {
+        let dds = |name: &str| format!("rt{}", cl.resolve_topic(name));
+        Audience {
+            participant,
+            outputs: [
+                &p.segmentation_topic,
+                &p.segmentation_color_topic,
+                &p.depth_topic,
+                &p.pose_topic,
+                &p.odom_topic,
+                &p.tf_topic,
+            ]
+            .map(|t| dds(t)),
+            diagnostics: dds(&p.diagnostics_topic),
+        }
+    }
+
+    fn read_topics(&self) -> Vec<String> {
+        self.participant
+            .discovered_readers()
+            .into_iter()
+            .map(|r| r.subscription_topic_data.topic_name)
+            .collect()
+    }
+
+    fn listeners(&self) -> Listeners {
+        let read = self.read_topics();
+        let [segmentation, segmentation_color, depth, pose, odom, tf] =
+            self.outputs.each_ref().map(|t| read.contains(t));
+        Listeners {
+            segmentation,
+            segmentation_color,
+            depth,
+            pose,
+            odom,
+            tf,
+        }
+    }
+
+    fn reads_diagnostics(&self) -> bool {
+        self.read_topics().contains(&self.diagnostics)
+    }
 }
 
 struct Publishers {
@@ -155,8 +231,9 @@ struct Shared {
     counters: Mutex<PipelineCounters>,
     /// Messages the receive side could not deserialise, by cause.
     receive_rejects: Mutex<std::collections::BTreeMap<&'static str, u64>>,
-    listening: Listening,
+    audience: Audience,
     unsubscribed_skips: AtomicU64,
+    unread_state_skips: AtomicU64,
     live: Arc<LiveParams>,
     reset: Arc<AtomicBool>,
     /// The latest `camera_info`: the intrinsics of the Rerun pinhole.
@@ -321,21 +398,14 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         )),
         counters: Mutex::new(PipelineCounters::default()),
         receive_rejects: Mutex::new(Default::default()),
-        listening: Listening::default(),
+        audience: Audience::new(context.domain_participant(), &cl, &params),
         unsubscribed_skips: AtomicU64::new(0),
+        unread_state_skips: AtomicU64::new(0),
         live: live.clone(),
         reset: pipeline.reset_handle(),
         camera_info: Mutex::new(None),
     });
     tracing::info!("inference: {}", pipeline.inference().as_str());
-    // Until discovery says otherwise, compute everything.
-    for flag in [
-        &shared.listening.segmentation,
-        &shared.listening.segmentation_color,
-        &shared.listening.depth,
-    ] {
-        flag.store(true, Ordering::Relaxed);
-    }
 
     let frames = Frames {
         odom: params.odom_frame.clone(),
@@ -439,7 +509,6 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         let mut tick = tokio::time::interval(Duration::from_millis(5));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut last_generation = 0;
-        let mut last_listen_check = Instant::now() - Duration::from_secs(1);
         let mut last_report = Instant::now();
         let period = Duration::from_secs_f64(params.diagnostics_period);
         loop {
@@ -454,34 +523,9 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
             ready.into_iter().for_each(|p| {
                 shared.slot.put(p);
             });
-            if last_listen_check.elapsed() >= Duration::from_millis(200) {
-                last_listen_check = Instant::now();
-                let l = &shared.listening;
-                // ros2-client logs an ERROR at each count of a publisher that no reader has
-                // matched yet (5 a second per unwatched output); ask it only once discovery
-                // has seen a reader on the topic.
-                let any = |p: &Publisher<Image>, topic: &str| {
-                    node.subscription_count(&cl.resolve_topic(topic)) > 0
-                        && p.get_subscription_count(&node) > 0
-                };
-                l.segmentation.store(
-                    any(&publishers.segmentation, &params.segmentation_topic),
-                    Ordering::Relaxed,
-                );
-                l.segmentation_color.store(
-                    any(
-                        &publishers.segmentation_color,
-                        &params.segmentation_color_topic,
-                    ),
-                    Ordering::Relaxed,
-                );
-                l.depth.store(
-                    any(&publishers.depth, &params.depth_topic),
-                    Ordering::Relaxed,
-                );
-            }
             if last_report.elapsed() >= period {
                 last_report = Instant::now();
+                // The report is made either way: it closes the window its rates cover.
                 publish_diagnostics(&shared, &node, &diag_pub);
             }
         }
@@ -526,9 +570,13 @@ fn publish_diagnostics(shared: &Shared, node: &Node, publisher: &Publisher<Diagn
             c
         },
         unsubscribed_skips: shared.unsubscribed_skips.load(Ordering::Relaxed),
+        unread_state_skips: shared.unread_state_skips.load(Ordering::Relaxed),
     };
     let stamp = Time::from_nanos(node.time_now().to_nanos()).unwrap_or_default();
     let report = lock(&shared.diagnostics).report(stamp, &sources);
+    if !shared.audience.reads_diagnostics() {
+        return;
+    }
     if let Err(e) = publisher.publish(report) {
         tracing::warn!("publishing diagnostics: {e:?}");
     }
@@ -556,6 +604,20 @@ async fn shutdown_signal() -> &'static str {
     }
 }
 
+/// Logs the outputs that gained or lost their last reader since `before` (all of them, at
+/// the first frame).
+fn log_listener_changes(before: Option<Listeners>, now: Listeners) {
+    for (i, (name, heard)) in now.named().into_iter().enumerate() {
+        if before.map(|b| b.named()[i].1) != Some(heard) {
+            if heard {
+                tracing::info!("{name}: read, publishing");
+            } else {
+                tracing::info!("{name}: no reader, not published");
+            }
+        }
+    }
+}
+
 fn inference_loop(
     pipeline: &mut Pipeline,
     shared: &Shared,
@@ -567,6 +629,7 @@ fn inference_loop(
     let mut generation = 0;
     let mut logged_frames = 0u64;
     let mut publish_warn = WarnLimiter::new(Duration::from_secs(10));
+    let mut heard: Option<Listeners> = None;
     loop {
         let Some(pair) = shared.slot.take_timeout(Duration::from_millis(100)) else {
             if shared.slot.is_closed() {
@@ -579,11 +642,12 @@ fn inference_loop(
             generation = g;
             pipeline.set_runtime(lock(&shared.live.runtime).clone());
         }
-        let l = &shared.listening;
+        // What to compute: the images somebody reads now.
+        let l = shared.audience.listeners();
         let image_wants = ImageWants {
-            segmentation: l.segmentation.load(Ordering::Relaxed),
-            segmentation_color: l.segmentation_color.load(Ordering::Relaxed),
-            depth: l.depth.load(Ordering::Relaxed),
+            segmentation: l.segmentation,
+            segmentation_color: l.segmentation_color,
+            depth: l.depth,
         };
         let wants = Wants {
             class_ids: image_wants.segmentation || image_wants.segmentation_color,
@@ -610,23 +674,36 @@ fn inference_loop(
             .unsubscribed_skips
             .fetch_add(skipped as u64, Ordering::Relaxed);
         let publish_tf = lock(&shared.live.runtime).publish_tf;
+        // What to publish: what somebody reads after the step (a reader that came
+        // during it gets the state outputs of this frame already).
+        let l = shared.audience.listeners();
+        log_listener_changes(heard.replace(l), l);
         match outputs::build(&out, frames, image_wants) {
             Ok(msgs) => {
                 let mut failed = false;
-                if let Some(m) = msgs.segmentation {
+                if let Some(m) = msgs.segmentation.filter(|_| l.segmentation) {
                     failed |= publishers.segmentation.publish(m).is_err();
                 }
-                if let Some(m) = msgs.segmentation_color {
+                if let Some(m) = msgs.segmentation_color.filter(|_| l.segmentation_color) {
                     failed |= publishers.segmentation_color.publish(m).is_err();
                 }
-                if let Some(m) = msgs.depth {
+                if let Some(m) = msgs.depth.filter(|_| l.depth) {
                     failed |= publishers.depth.publish(m).is_err();
                 }
-                failed |= publishers.pose.publish(msgs.pose).is_err();
-                failed |= publishers.odom.publish(msgs.odom).is_err();
-                if publish_tf {
+                if l.pose {
+                    failed |= publishers.pose.publish(msgs.pose).is_err();
+                }
+                if l.odom {
+                    failed |= publishers.odom.publish(msgs.odom).is_err();
+                }
+                if publish_tf && l.tf {
                     failed |= publishers.tf.publish(msgs.tf).is_err();
                 }
+                let unread = [!l.pose, !l.odom, publish_tf && !l.tf];
+                shared.unread_state_skips.fetch_add(
+                    unread.iter().filter(|u| **u).count() as u64,
+                    Ordering::Relaxed,
+                );
                 let mut d = lock(&shared.diagnostics);
                 if failed {
                     d.publish_error();

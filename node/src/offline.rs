@@ -298,6 +298,7 @@ pub fn run(
                     slot: SlotCounters::default(),
                     pipeline: pipeline.counters().clone(),
                     unsubscribed_skips: 0,
+                    unread_state_skips: 0,
                 },
             );
             writer.write(topics.diagnostics, msg.log_time_ns, &report)?;
@@ -328,6 +329,7 @@ pub fn run(
             slot: SlotCounters::default(),
             pipeline: pipeline.counters().clone(),
             unsubscribed_skips: 0,
+            unread_state_skips: 0,
         },
     );
     writer.write(topics.diagnostics, end_ns, &report)?;

@@ -193,6 +193,11 @@ async fn exchange() {
         12,
         "3 image outputs x 4 frames skipped"
     );
+    assert_eq!(
+        count(&d, "unread_state_skips"),
+        8,
+        "pose and tf x 4 frames not published: nobody reads them (odom is read)"
+    );
     assert!(speed(&odoms[3]) > 0.0, "the pose runs on every frame");
 
     // 2. A depth subscriber comes: depth is built and sent from then on, the others not.
