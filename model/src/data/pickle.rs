@@ -164,31 +164,29 @@ fn break_cycles(roots: impl IntoIterator<Item = Obj>) {
     let mut seen = std::collections::HashSet::new();
     let mut todo: Vec<Obj> = roots.into_iter().collect();
     while let Some(obj) = todo.pop() {
+        let key = match &obj {
+            Obj::List(l) | Obj::Set(l) => Rc::as_ptr(l) as *const (),
+            Obj::Dict(d) => Rc::as_ptr(d) as *const (),
+            Obj::Tuple(t) => Rc::as_ptr(t) as *const (),
+            Obj::Instance(inst) => Rc::as_ptr(inst) as *const (),
+            _ => continue,
+        };
+        if !seen.insert(key) {
+            continue;
+        }
         match obj {
-            Obj::List(l) | Obj::Set(l) => {
-                if seen.insert(Rc::as_ptr(&l) as *const ()) {
-                    todo.append(&mut l.borrow_mut());
-                }
-            }
+            Obj::List(l) | Obj::Set(l) => todo.append(&mut l.borrow_mut()),
             Obj::Dict(d) => {
-                if seen.insert(Rc::as_ptr(&d) as *const ()) {
-                    for (k, v) in std::mem::take(&mut *d.borrow_mut()) {
-                        todo.push(k);
-                        todo.push(v);
-                    }
+                for (k, v) in std::mem::take(&mut *d.borrow_mut()) {
+                    todo.push(k);
+                    todo.push(v);
                 }
             }
-            Obj::Tuple(t) => {
-                if seen.insert(Rc::as_ptr(&t) as *const ()) {
-                    todo.extend(t.iter().cloned());
-                }
-            }
+            Obj::Tuple(t) => todo.extend(t.iter().cloned()),
             Obj::Instance(inst) => {
-                if seen.insert(Rc::as_ptr(&inst) as *const ()) {
-                    let mut inst = inst.borrow_mut();
-                    todo.push(std::mem::replace(&mut inst.args, Obj::None));
-                    todo.extend(inst.state.take());
-                }
+                let mut inst = inst.borrow_mut();
+                todo.push(std::mem::replace(&mut inst.args, Obj::None));
+                todo.extend(inst.state.take());
             }
             _ => {}
         }
