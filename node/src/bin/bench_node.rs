@@ -11,9 +11,7 @@
 //! counts the frames that come out. Re-runs itself in a private network namespace
 //! (`unshare -n`) when not in one.
 //!
-//! Usage: bench_node [--width 512] [--height 256] [--frames 20] [--config seed|tiny]
-//!                   [--weights FILE] [--inference fast|burn]
-//!                   [--rates 0.7,0.85,0.95,1.05 (multiples of 1/latency)]
+//! Usage: `bench_node --help` (`USAGE` below).
 
 use std::collections::HashMap;
 use std::process::{Command, Stdio};
@@ -37,6 +35,14 @@ use scenefilter_node::diagnostics::{percentile, value};
 use scenefilter_node::params::{CommandLine, Inference};
 use scenefilter_node::pipeline::load_model;
 use serde::de::DeserializeOwned;
+
+const USAGE: &str = "\
+bench_node: perception_node's end-to-end latency over loopback DDS against the bare step
+usage: bench_node [--width 512] [--height 256] [--frames 20] [--config seed|tiny]
+                  [--weights FILE] [--inference fast|burn]
+                  [--rates 0.7,0.85,0.95,1.05 (multiples of 1/latency)]
+SCENEFILTER_MALLOC=default keeps glibc's malloc defaults in both processes.
+";
 
 const DOMAIN: u16 = 91;
 const MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
@@ -77,7 +83,11 @@ fn parse_args() -> anyhow::Result<Args> {
             "--rates" => {
                 a.rates = v.split(',').map(str::parse).collect::<Result<_, _>>()?;
             }
-            other => bail!("unknown argument {other}"),
+            "--help" | "-h" => {
+                print!("{USAGE}");
+                std::process::exit(0);
+            }
+            other => bail!("unknown argument {other} (see --help)"),
         }
         i += 2;
     }
@@ -148,6 +158,8 @@ impl Bare {
 }
 
 fn main() -> anyhow::Result<()> {
+    // As perception_node does, so that the bare step is timed under the same allocator.
+    scenefilter_node::allocator::keep_freed_memory();
     if std::env::var_os(MARKER).is_none() {
         let exe = std::env::current_exe()?;
         let status = Command::new("unshare")

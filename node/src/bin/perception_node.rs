@@ -6,6 +6,7 @@ use anyhow::Context as _;
 use scenefilter_node::params::CommandLine;
 
 fn main() -> std::process::ExitCode {
+    let tuned = scenefilter_node::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -13,6 +14,9 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    if tuned {
+        tracing::debug!("malloc: freed memory is kept for the next frame (see allocator.rs)");
+    }
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

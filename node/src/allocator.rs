@@ -1,0 +1,62 @@
+//! glibc malloc settings for a process that allocates the same large buffers every frame.
+//!
+//! The network's step allocates its activations afresh each frame (tens of MB at 512x256)
+//! on the inference thread, which glibc serves from a thread arena. With glibc's default
+//! (dynamic) thresholds, the freed buffers go back to the kernel between frames, and the
+//! next frame takes page faults on all of them again. Measured with `bench_node` (release,
+//! shipped weights, 512x256), that churn made the node's step ~30 % slower than the same
+//! step on the main thread (README-perception_node.md, Benchmark). Keeping freed memory
+//! costs nothing per frame: the node needs the same buffers again right away.
+
+/// Environment variable that keeps glibc's defaults (`SCENEFILTER_MALLOC=default`), e.g.
+/// to measure what this changes.
+pub const MALLOC_ENV: &str = "SCENEFILTER_MALLOC";
+
+/// Largest buffer served from the heap rather than by its own mmap (glibc's maximum on
+/// 64-bit: half of a thread arena's 64 MiB heap).
+const MMAP_THRESHOLD: i32 = 32 << 20;
+/// Free memory at the top of a heap kept rather than given back to the kernel.
+const TRIM_THRESHOLD: i32 = 512 << 20;
+/// Extra memory asked for each time a heap grows.
+const TOP_PAD: i32 = 64 << 20;
+
+/// Applies the settings above, unless the user chose glibc's own (`MALLOC_*_`,
+/// `GLIBC_TUNABLES` or `SCENEFILTER_MALLOC=default` in the environment). Returns whether it
+/// did. Call it first thing in `main`, before other threads allocate.
+pub fn keep_freed_memory() -> bool {
+    let user_chose = std::env::vars_os().any(|(k, v)| {
+        let k = k.to_string_lossy();
+        (k.starts_with("MALLOC_") && k.ends_with('_'))
+            || k == "GLIBC_TUNABLES"
+            || (k == MALLOC_ENV && v == "default")
+    });
+    if user_chose {
+        return false;
+    }
+    apply()
+}
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn apply() -> bool {
+    // SAFETY: mallopt only changes allocator parameters; glibc serialises it internally.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
+            && libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+            && libc::mallopt(libc::M_TOP_PAD, TOP_PAD) == 1
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn apply() -> bool {
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    fn glibc_takes_every_setting() {
+        // mallopt refuses an out-of-range value (returns 0): the constants must be in range.
+        assert!(super::apply());
+    }
+}
