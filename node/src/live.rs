@@ -157,47 +157,66 @@ impl Listeners {
 }
 
 /// The readers of the node's outputs, asked at each frame from the participant's
-/// discovered readers (SEDP). Asked there rather than polled: a reader is in that set no
-/// later than the writer matches it, so an output a reader would have received is never
-/// held back, and a test that counts every output sees them all. (A writer's own matched
-/// count in ros2-client logs an ERROR for each ask before its first match.)
+/// discovered readers (SEDP) whose requested QoS the output's writer offers (RustDDS's own
+/// matching rule, `compliance_failure_wrt`): a reliable reader of a best-effort image
+/// topic never matches, and publishing to it would fill the writer's history. Asked there
+/// rather than polled: a reader is in that set no later than the writer matches it, so an
+/// output a reader would have received is never held back. (A writer's own matched count
+/// in ros2-client logs an ERROR for each ask before its first match.)
 struct Audience {
     participant: rustdds::DomainParticipant,
-    /// DDS topic names (`rt/...`) of segmentation, its colour image, depth, pose, odom, tf.
-    outputs: [String; 6],
-    diagnostics: String,
+    /// DDS topic name (`rt/...`) and offered QoS of segmentation, its colour image, depth,
+    /// pose, odom and tf.
+    outputs: [(String, rustdds::QosPolicies); 6],
+    diagnostics: (String, rustdds::QosPolicies),
 }
 
 impl Audience {
-    fn new(participant: rustdds::DomainParticipant, cl: &CommandLine, p: &NodeParams) -> Self {
-        let dds = |name: &str| format!("rt{}", cl.resolve_topic(name));
+    fn new(
+        participant: rustdds::DomainParticipant,
+        cl: &CommandLine,
+        p: &NodeParams,
+        image_qos: &QosProfile,
+        state_qos: &QosProfile,
+    ) -> Self {
+        let output = |name: &str, qos: &QosProfile| {
+            (
+                format!("rt{}", cl.resolve_topic(name)),
+                rustdds::QosPolicies::from(qos),
+            )
+        };
         Audience {
             participant,
             outputs: [
-                &p.segmentation_topic,
-                &p.segmentation_color_topic,
-                &p.depth_topic,
-                &p.pose_topic,
-                &p.odom_topic,
-                &p.tf_topic,
-            ]
-            .map(|t| dds(t)),
-            diagnostics: dds(&p.diagnostics_topic),
+                output(&p.segmentation_topic, image_qos),
+                output(&p.segmentation_color_topic, image_qos),
+                output(&p.depth_topic, image_qos),
+                output(&p.pose_topic, state_qos),
+                output(&p.odom_topic, state_qos),
+                output(&p.tf_topic, state_qos),
+            ],
+            diagnostics: output(&p.diagnostics_topic, state_qos),
         }
     }
 
-    fn read_topics(&self) -> Vec<String> {
-        self.participant
-            .discovered_readers()
-            .into_iter()
-            .map(|r| r.subscription_topic_data.topic_name)
-            .collect()
+    fn readers(&self) -> Vec<rustdds::discovery::DiscoveredReaderData> {
+        self.participant.discovered_readers()
+    }
+
+    fn reads(
+        readers: &[rustdds::discovery::DiscoveredReaderData],
+        (topic, offered): &(String, rustdds::QosPolicies),
+    ) -> bool {
+        readers.iter().any(|r| {
+            let t = &r.subscription_topic_data;
+            t.topic_name == *topic && offered.compliance_failure_wrt(&t.qos()).is_none()
+        })
     }
 
     fn listeners(&self) -> Listeners {
-        let read = self.read_topics();
+        let readers = self.readers();
         let [segmentation, segmentation_color, depth, pose, odom, tf] =
-            self.outputs.each_ref().map(|t| read.contains(t));
+            self.outputs.each_ref().map(|o| Self::reads(&readers, o));
         Listeners {
             segmentation,
             segmentation_color,
@@ -209,7 +228,7 @@ impl Audience {
     }
 
     fn reads_diagnostics(&self) -> bool {
-        self.read_topics().contains(&self.diagnostics)
+        Self::reads(&self.readers(), &self.diagnostics)
     }
 }
 
@@ -398,7 +417,13 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         )),
         counters: Mutex::new(PipelineCounters::default()),
         receive_rejects: Mutex::new(Default::default()),
-        audience: Audience::new(context.domain_participant(), &cl, &params),
+        audience: Audience::new(
+            context.domain_participant(),
+            &cl,
+            &params,
+            &image_qos,
+            &state_qos,
+        ),
         unsubscribed_skips: AtomicU64::new(0),
         unread_state_skips: AtomicU64::new(0),
         live: live.clone(),

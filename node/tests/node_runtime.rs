@@ -23,7 +23,7 @@ use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_node::live::Empty;
 use scenefilter_tests::graph::{
     camera, diag as count, flow, position as pos, publisher, record, reliable, speed, spin_node,
-    stamp, Outputs,
+    stamp, subscribe, Outputs,
 };
 use scenefilter_tests::procs::{node_command, Proc};
 use scenefilter_tests::{in_private_netns, loopback_context};
@@ -125,10 +125,17 @@ async fn exchange() {
     let ctx = loopback_context(DOMAIN);
     let mut node = spin_node(&ctx, "/e2e", "controller");
     let rx = Arc::new(Mutex::new(Outputs::default()));
-    // Only the state outputs at first: nobody subscribes to the images.
+    // Only the state outputs at first: nobody subscribes to the images, but for a reliable
+    // reader of the (best-effort) segmentation, which can never match its writer.
     record(&mut node, "/scenefilter/odom", &reliable(50), &rx, |r| {
         &mut r.odoms
     });
+    subscribe::<Image>(
+        &mut node,
+        "/scenefilter/segmentation",
+        &reliable(50),
+        |_| {},
+    );
     record(&mut node, "/diagnostics", &reliable(50), &rx, |r| {
         &mut r.diagnostics
     });
@@ -191,7 +198,7 @@ async fn exchange() {
     assert_eq!(
         count(&d, "unsubscribed_image_skips"),
         12,
-        "3 image outputs x 4 frames skipped"
+        "3 image outputs x 4 frames skipped (a reader whose QoS cannot match is no reader)"
     );
     assert_eq!(
         count(&d, "unread_state_skips"),
