@@ -17,6 +17,21 @@ fn within<T: Send + 'static>(secs: u64, f: impl FnOnce() -> T + Send + 'static) 
         .unwrap_or_else(|_| panic!("did not finish within {secs} s (hang)"))
 }
 
+/// Opens and reads all of `tests/fuzz_inputs/NAME` (within 120 s), which must fail: returns
+/// the error's text, checked to name the file.
+fn error_reading_fuzz_input(name: &'static str, why_it_fails: &str) -> String {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz_inputs")
+        .join(name);
+    let outcome = within(120, move || match Bag::open(&path) {
+        Err(e) => Err(e),
+        Ok(bag) => bag.read_all().map(|m| m.len()),
+    });
+    let text = outcome.expect_err(why_it_fails).to_string();
+    assert!(text.contains(name), "{text}");
+    text
+}
+
 /// A `.db3` whose `messages` is a recursive view, not a table: every query on it ran
 /// forever (opening the bag counted its messages without end).
 #[test]
@@ -88,17 +103,9 @@ fn sqlite_bag_with_a_non_utf8_column_name_does_not_panic() {
 /// at 4 GiB; what must hold is that reading fails cleanly, naming the file.
 #[test]
 fn mcap_with_a_huge_string_length_prefix_is_a_clean_error() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fuzz_inputs/mcap_schema_string_of_2_8_gib.mcap");
-    let outcome = within(120, move || match Bag::open(&path) {
-        Err(e) => Err(e),
-        Ok(bag) => bag.read_all().map(|m| m.len()),
-    });
-    let err = outcome.expect_err("the schema record is corrupt");
-    let text = err.to_string();
-    assert!(
-        text.contains("mcap_schema_string_of_2_8_gib.mcap"),
-        "{text}"
+    error_reading_fuzz_input(
+        "mcap_schema_string_of_2_8_gib.mcap",
+        "the schema record is corrupt",
     );
 }
 
@@ -108,17 +115,9 @@ fn mcap_with_a_huge_string_length_prefix_is_a_clean_error() {
 /// now checks the chunk's record framing first and reports the chunk.
 #[test]
 fn mcap_chunk_record_with_an_overflowing_length_is_a_clean_error() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fuzz_inputs/mcap_chunk_record_length_overflow.mcap");
-    let outcome = within(120, move || match Bag::open(&path) {
-        Err(e) => Err(e),
-        Ok(bag) => bag.read_all().map(|m| m.len()),
-    });
-    let err = outcome.expect_err("the chunk is corrupt");
-    let text = err.to_string();
-    assert!(
-        text.contains("mcap_chunk_record_length_overflow.mcap"),
-        "{text}"
+    let text = error_reading_fuzz_input(
+        "mcap_chunk_record_length_overflow.mcap",
+        "the chunk is corrupt",
     );
     assert!(text.contains("claims"), "{text}");
 }
@@ -129,17 +128,6 @@ fn mcap_chunk_record_with_an_overflowing_length_is_a_clean_error() {
 /// is now the file's length: the record is reported at once as running past the end.
 #[test]
 fn mcap_record_longer_than_the_file_is_reported_without_allocating_it() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fuzz_inputs/mcap_record_longer_than_the_file.mcap");
-    let outcome = within(120, move || match Bag::open(&path) {
-        Err(e) => Err(e),
-        Ok(bag) => bag.read_all().map(|m| m.len()),
-    });
-    let err = outcome.expect_err("the file is cut");
-    let text = err.to_string();
-    assert!(
-        text.contains("mcap_record_longer_than_the_file.mcap"),
-        "{text}"
-    );
+    let text = error_reading_fuzz_input("mcap_record_longer_than_the_file.mcap", "the file is cut");
     assert!(text.contains("past the end of the file"), "{text}");
 }
