@@ -115,15 +115,7 @@ const MAX_DEPTH: usize = 256;
 
 /// Decodes one pickle.
 pub fn from_bytes(data: &[u8]) -> Result<Value, PickleError> {
-    let mut machine = Machine::new(data);
-    let root = machine.run()?;
-    // Memo references (`BINGET`) share objects, which the decoded tree copies: a few bytes
-    // of nested references can stand for 2^40 values. A pickle that is not shared decodes to
-    // at most about one value per input byte, so the budget is generous for real files.
-    let budget = std::cell::Cell::new(MIN_BUDGET + BUDGET_PER_BYTE * data.len());
-    let value = freeze(&root, 0, &budget);
-    break_cycles([root]);
-    value
+    Machine::new(data).decode()
 }
 
 /// The values (nodes, array elements, string and bytes lengths) a decoded pickle may hold
@@ -148,7 +140,8 @@ struct Machine<'a> {
     memo: HashMap<u32, Obj>,
 }
 
-/// What is left on the stack and in the memo is freed through [`break_cycles`].
+/// What is left on the stack and in the memo (the decoded root included, see
+/// [`Machine::decode`]) is freed through [`break_cycles`].
 impl Drop for Machine<'_> {
     fn drop(&mut self) {
         let memo = std::mem::take(&mut self.memo).into_values();
@@ -312,6 +305,20 @@ impl<'a> Machine<'a> {
             d.push((k, v));
         }
         Ok(())
+    }
+
+    /// Runs the pickle and copies its result out.
+    fn decode(&mut self) -> Result<Value, PickleError> {
+        let root = self.run()?;
+        // Memo references (`BINGET`) share objects, which the decoded tree copies: a few
+        // bytes of nested references can stand for 2^40 values. A pickle that is not shared
+        // decodes to at most about one value per input byte, so the budget is generous for
+        // real files.
+        let budget = std::cell::Cell::new(MIN_BUDGET + BUDGET_PER_BYTE * self.data.len());
+        let value = freeze(&root, 0, &budget);
+        // Back on the stack, the root is freed with the rest when the machine drops.
+        self.stack.push(root);
+        value
     }
 
     fn run(&mut self) -> Result<Obj, PickleError> {
@@ -1241,24 +1248,14 @@ impl NdArray {
 mod tests {
     use super::*;
 
-    /// Runs `data` as `from_bytes` does, and says whether the root container (or, when the
-    /// run fails, the container at the bottom of the stack) is still alive afterwards.
+    /// Decodes `data` as `from_bytes` does, and says whether the list it built (the root, or
+    /// what is on the stack when the run fails) is still alive once the machine is gone.
     fn container_outlives_decoding(data: &[u8]) -> bool {
-        let weak = |obj: &Obj| match obj {
-            Obj::List(l) => Rc::downgrade(l),
-            Obj::Dict(_) => panic!("use a list"),
-            other => panic!("not a container: {other:?}"),
-        };
         let mut machine = Machine::new(data);
-        let handle = match machine.run() {
-            Ok(root) => {
-                let handle = weak(&root);
-                let budget = std::cell::Cell::new(MIN_BUDGET);
-                let _ = freeze(&root, 0, &budget);
-                break_cycles([root]);
-                handle
-            }
-            Err(_) => weak(&machine.stack[0]),
+        let _ = machine.decode();
+        let handle = match machine.stack.last() {
+            Some(Obj::List(l)) => Rc::downgrade(l),
+            other => panic!("expected a list on the stack, found {other:?}"),
         };
         drop(machine);
         handle.upgrade().is_some()
