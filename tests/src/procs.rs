@@ -157,8 +157,8 @@ pub fn proc_stats(pid: u32) -> Option<ProcStats> {
 }
 
 /// A `perception_node` command on a small random network (tiny config, 64x32 input),
-/// diagnostics twice a second unless `extra` sets `diagnostics_period`, in `domain`;
-/// `extra` are more `--ros-args -p` settings (`name:=value`).
+/// diagnostics twice a second, in `domain`; `extra` are more `--ros-args -p` settings
+/// (`name:=value`), applied after those, so they override them (`diagnostics_period`).
 pub fn node_command(domain: u16, extra: &[&str]) -> Command {
     node_command_at(domain, (64, 32), extra)
 }
@@ -169,10 +169,7 @@ pub fn node_command_at(domain: u16, size: (u32, u32), extra: &[&str]) -> Command
     cmd.arg("--random-weights")
         .args(["--input-width", &size.0.to_string()])
         .args(["--input-height", &size.1.to_string()]);
-    cmd.arg("--ros-args");
-    if !extra.iter().any(|p| p.starts_with("diagnostics_period:=")) {
-        cmd.args(["-p", "diagnostics_period:=0.5"]);
-    }
+    cmd.args(["--ros-args", "-p", "diagnostics_period:=0.5"]);
     for p in extra {
         cmd.args(["-p", p]);
     }
