@@ -245,3 +245,35 @@ fn contact_sheet_has_four_columns() {
         scenefilter_model::data::palette::class_color(id)
     );
 }
+
+#[test]
+fn twenty_frame_sequences_turn_and_vary_in_look() {
+    // 2 sequences of each training town at a small size: the routes' opening manoeuvres
+    // and the per-sequence looks do not depend on the image size.
+    let cfg = small(20, 24, 48);
+    let mut trajectories = Vec::new();
+    let mut times = std::collections::BTreeSet::new();
+    let mut manoeuvres = std::collections::BTreeSet::new();
+    for town in [1, 3, 4, 5, 6, 7] {
+        for index in 0..3 {
+            let seq = synth::generate_sequence(town, index, 2027, &cfg);
+            times.insert(format!("{:?}", seq.style.time));
+            manoeuvres.insert(format!("{:?}", seq.manoeuvre));
+            let world: Vec<_> = seq.frames.iter().map(|f| f.camera_to_world).collect();
+            let anchor = world[0].inverse();
+            trajectories.push(world.iter().map(|p| anchor * p).collect::<Vec<_>>());
+        }
+    }
+    let stats = synth::RotationStats::of_trajectories(&trajectories, cfg.fps);
+    println!("{stats:?}, times {times:?}, manoeuvres {manoeuvres:?}");
+    // Predicting no rotation must be a poor predictor: the seed generator's 20-frame
+    // sequences had an RMS of 0.003 degrees per step.
+    assert!(stats.rms_deg > 0.5, "{stats:?}");
+    assert!(stats.turning_share > 0.4, "{stats:?}");
+    assert!(stats.turning_share < 0.95, "some sequences must drive straight: {stats:?}");
+    // A car in a town: at most ~40 degrees/s of yaw, ~4 degrees per step at 10 fps.
+    assert!(stats.p90_deg < 4.5, "{stats:?}");
+    assert_eq!(manoeuvres.len(), 3, "{manoeuvres:?}");
+    // Every time of day, the test town's dusk included, appears among the training towns.
+    assert_eq!(times.len(), 4, "{times:?}");
+}

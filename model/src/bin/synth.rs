@@ -4,6 +4,7 @@
 //! ```text
 //! synth --out DIR [--towns 1,2,10] [--sequences N] [--frames F] [--seed S] [--height H --width W]
 //! synth --contact-sheet SHEET.png --sequence DIR/Town03/seq_0000 [--max-frames 6] [--tile-width 256]
+//! synth --stats ROOT        # rotation per step and turning share per split, any CARLA-layout root
 //! ```
 
 use std::path::PathBuf;
@@ -53,6 +54,44 @@ struct Args {
     max_frames: usize,
     #[arg(long, default_value_t = 256)]
     tile_width: usize,
+    /// Print how much the camera turns, per split, in the dataset under this root (after
+    /// generating, when `--out` is given too).
+    #[arg(long)]
+    stats: Option<PathBuf>,
+}
+
+/// Prints, per split, how much the camera of the sequences under `root` turns.
+fn print_rotation_stats(root: &std::path::Path) -> Result<()> {
+    use scenefilter_model::data::carla::{ExtrinsicsConvention, Split};
+    println!("| split | sequences | steps | rotation/step mean | p90 | RMS (zero-motion RPE r) | turning > 10 deg | speed |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for split in [Split::Train, Split::Validation, Split::Test] {
+        let mut trajectories = Vec::new();
+        for info in carla::list_sequences(root, split.towns(), &[])
+            .with_context(|| format!("listing {}", root.display()))?
+        {
+            let meta = carla::read_meta(&carla::meta_path(&info.dir), 0, 0)?;
+            trajectories.push(carla::odom_poses(
+                &meta.extrinsics,
+                ExtrinsicsConvention::CameraToWorld,
+            ));
+        }
+        if trajectories.is_empty() {
+            continue;
+        }
+        let s = synth::RotationStats::of_trajectories(&trajectories, SynthConfig::default().fps);
+        println!(
+            "| {split:?} | {} | {} | {:.2} deg | {:.2} deg | {:.2} deg | {:.0} % | {:.1} m/s |",
+            s.sequences,
+            s.steps,
+            s.mean_deg,
+            s.p90_deg,
+            s.rms_deg,
+            100.0 * s.turning_share,
+            s.mean_speed
+        );
+    }
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -106,6 +145,9 @@ fn main() -> Result<()> {
         );
         first_dir = dirs.into_iter().next();
     }
+    if let Some(root) = &args.stats {
+        print_rotation_stats(root)?;
+    }
     if let Some(sheet_path) = &args.contact_sheet {
         let dir = args
             .sequence
@@ -123,8 +165,8 @@ fn main() -> Result<()> {
             dir.display(),
             sheet_path.display()
         );
-    } else if args.out.is_none() {
-        bail!("nothing to do: give --out DIR and/or --contact-sheet PATH");
+    } else if args.out.is_none() && args.stats.is_none() {
+        bail!("nothing to do: give --out DIR, --stats ROOT and/or --contact-sheet PATH");
     }
     Ok(())
 }

@@ -3,12 +3,16 @@
 //! Each sequence is a road (turns and hills) through a town: road with lane markings,
 //! sidewalks with curbs, box buildings with windows, walls, fences, street-light poles,
 //! traffic lights and signs, trees and bushes, terrain, sky, parked and moving vehicles and
-//! pedestrians. A camera on a car drives the road. A z-buffer rasteriser renders RGB, class
+//! pedestrians. A camera on a car drives the road; a quarter of the routes start straight,
+//! the others open with a town bend or an intersection turn ([`Manoeuvre`]) placed so that
+//! even a 20-frame sequence turns. A z-buffer rasteriser renders RGB, class
 //! ids and planar depth; optical flow comes from each pixel's 3D point, the camera's motion
 //! and the object's own motion, checked against the previous frame's depth buffer to mark
-//! occlusions. Every town has its own look (palette, building heights, vegetation, sun,
-//! time of day, fog) derived from its number, so the town splits differ in appearance.
-//! Everything is seeded: the same (seed, town, sequence) gives the same bytes.
+//! occlusions. Every town has its own character (palette, building heights, vegetation,
+//! road layout, time of day, fog) derived from its number, and each sequence varies it
+//! ([`sequence_style`]: time of day, sun, fog and colours), as CARLA recordings of one town
+//! differ in weather. Everything is seeded: the same (seed, town, sequence) gives the same
+//! bytes.
 //!
 //! Frames are written in the dataset layout read by [`super::carla`]: `img_NNN.png`,
 //! `segmentation_NNN.png` (tag = class + 1 in red), `depth_NNN.png` (CARLA's packing),
@@ -85,7 +89,10 @@ pub struct SynthSequence {
     pub intrinsics: Intrinsics,
     /// Per frame, CARLA's left-handed camera-to-world matrix (what `meta.pkl` stores).
     pub extrinsics_carla: Vec<nalgebra::Matrix4<f64>>,
+    /// The sequence's look: its town's, varied per sequence ([`sequence_style`]).
     pub style: TownStyle,
+    /// What the ego car does at the start of the route.
+    pub manoeuvre: Manoeuvre,
 }
 
 // ---------------------------------------------------------------------------------------
@@ -286,12 +293,7 @@ pub fn town_style(town: u32) -> TownStyle {
                 )
             }
         };
-    let (elev, sun, ambient): (f64, f32, f32) = match time {
-        TimeOfDay::Noon => (60.0, 0.85, 0.45),
-        TimeOfDay::Afternoon => (35.0, 0.6, 0.55),
-        TimeOfDay::Sunset => (10.0, 0.75, 0.35),
-        TimeOfDay::Dusk => (4.0, 0.35, 0.3),
-    };
+    let (elev, sun, ambient) = sun_of(time);
     let az = rng.random_range(0.0..std::f64::consts::TAU);
     let (se, ce) = elev.to_radians().sin_cos();
     let warm = matches!(time, TimeOfDay::Sunset | TimeOfDay::Dusk);
@@ -344,6 +346,83 @@ pub fn town_style(town: u32) -> TownStyle {
     }
 }
 
+/// Sun elevation (degrees), sun and ambient light of a time of day.
+fn sun_of(time: TimeOfDay) -> (f64, f32, f32) {
+    match time {
+        TimeOfDay::Noon => (60.0, 0.85, 0.45),
+        TimeOfDay::Afternoon => (35.0, 0.6, 0.55),
+        TimeOfDay::Sunset => (10.0, 0.75, 0.35),
+        TimeOfDay::Dusk => (4.0, 0.35, 0.3),
+    }
+}
+
+/// The look of one sequence: its town's character, varied as CARLA's weather and time of day
+/// vary between recordings of a town. Half the sequences keep the town's time of day, the
+/// others draw one of the four; the sun's direction and strength, the fog, the sky and every
+/// surface colour are jittered. So each training town is seen at noon, in the afternoon, at
+/// sunset and at dusk, and no look of the test town is new to a network trained on the
+/// others (domain randomisation; the test town itself is never trained on).
+pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
+    let mut st = town_style(town);
+    if rng.random_bool(0.5) {
+        let time = [
+            TimeOfDay::Noon,
+            TimeOfDay::Afternoon,
+            TimeOfDay::Sunset,
+            TimeOfDay::Dusk,
+        ][rng.random_range(0..4)];
+        if time != st.time {
+            let (top, horizon, weather) = match time {
+                TimeOfDay::Noon => (rgb(70, 130, 205), rgb(190, 210, 232), "ClearNoon"),
+                TimeOfDay::Afternoon => (rgb(125, 135, 150), rgb(190, 195, 200), "CloudyNoon"),
+                TimeOfDay::Sunset => (rgb(60, 80, 150), rgb(240, 170, 110), "ClearSunset"),
+                TimeOfDay::Dusk => (rgb(40, 50, 100), rgb(210, 140, 120), "ClearSunset"),
+            };
+            let warm = |t: TimeOfDay| matches!(t, TimeOfDay::Sunset | TimeOfDay::Dusk);
+            // Undo or apply the warm tint that town_style bakes into the ground colours.
+            let tint: [f32; 3] = match (warm(st.time), warm(time)) {
+                (false, true) => [1.05, 0.92, 0.85],
+                (true, false) => [1.0 / 1.05, 1.0 / 0.92, 1.0 / 0.85],
+                _ => [1.0; 3],
+            };
+            for c in [&mut st.road, &mut st.sidewalk, &mut st.terrain] {
+                *c = [0, 1, 2].map(|i| (c[i] * tint[i]).clamp(0.0, 1.0));
+            }
+            st.time = time;
+            st.weather = weather;
+            st.sky_top = top;
+            st.sky_horizon = horizon;
+            let (_, sun, ambient) = sun_of(time);
+            st.sun = sun;
+            st.ambient = ambient;
+        }
+    }
+    let (elev, _, _) = sun_of(st.time);
+    let elev = (elev + rng.random_range(-5.0..5.0)).clamp(2.0, 80.0);
+    let az = rng.random_range(0.0..std::f64::consts::TAU);
+    let (se, ce) = elev.to_radians().sin_cos();
+    st.sun_dir = [ce * az.cos(), ce * az.sin(), se];
+    st.sun *= rng.random_range(0.75..1.25);
+    st.ambient *= rng.random_range(0.8..1.2);
+    st.sky_top = jitter(rng, st.sky_top, 0.1);
+    st.sky_horizon = jitter(rng, st.sky_horizon, 0.1);
+    st.fog_color = st.sky_horizon;
+    st.fog_distance = (st.fog_distance * rng.random_range(-0.8f32..0.8).exp()).clamp(200.0, 2000.0);
+    for c in [
+        &mut st.road,
+        &mut st.sidewalk,
+        &mut st.terrain,
+        &mut st.wall,
+        &mut st.foliage,
+    ] {
+        *c = jitter(rng, *c, 0.12);
+    }
+    for c in st.buildings.iter_mut() {
+        *c = jitter(rng, *c, 0.12);
+    }
+    st
+}
+
 // ---------------------------------------------------------------------------------------
 // The road
 
@@ -355,28 +434,81 @@ const CURB_HEIGHT: f64 = 0.15;
 const CAMERA_HEIGHT: f64 = 1.7;
 const ROUTE_STEP: f64 = 1.0;
 
+/// What the ego car does in the first metres of its route, where a 20-frame sequence is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Manoeuvre {
+    /// A straight road.
+    Straight,
+    /// A town bend: radius 40-150 m.
+    Bend,
+    /// A turn at an intersection: about 90 degrees at a radius just wide enough for the road.
+    Turn,
+}
+
+/// The curve that the route starts with: it begins `start` metres along the route (the
+/// camera starts at 0), turns by `angle` (rad, left positive) at curvature `kappa` (1/m,
+/// signed), with linear curvature ramps of `ramp` metres at both ends (a clothoid, as roads
+/// are built, so the yaw rate has no step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Curve {
+    start: f64,
+    kappa: f64,
+    angle: f64,
+    ramp: f64,
+}
+
+impl Curve {
+    /// Arc length of the whole curve.
+    fn length(&self) -> f64 {
+        self.angle.abs() / self.kappa.abs() + self.ramp
+    }
+
+    /// Curvature at arc length `s`: ramp up, hold, ramp down.
+    fn kappa_at(&self, s: f64) -> f64 {
+        let u = s - self.start;
+        let len = self.length();
+        if u <= 0.0 || u >= len {
+            0.0
+        } else if u < self.ramp {
+            self.kappa * u / self.ramp
+        } else if u > len - self.ramp {
+            self.kappa * (len - u) / self.ramp
+        } else {
+            self.kappa
+        }
+    }
+}
+
 /// A centreline sampled every metre over hilly terrain.
 struct Route {
     xy: Vec<[f64; 2]>,
     heading: Vec<f64>,
+    /// Signed curvature (1/m, left positive) at each sample.
+    kappa: Vec<f64>,
     s_min: f64,
     hills: [f64; 8],
 }
 
 impl Route {
-    fn new(rng: &mut ChaCha8Rng, length: f64, style: &TownStyle) -> Route {
+    /// A route of `length` metres past the camera: the opening `curve` (if any), then
+    /// straights and bends drawn at the town's curviness.
+    fn new(rng: &mut ChaCha8Rng, length: f64, style: &TownStyle, curve: Option<Curve>) -> Route {
         let s_min = -40.0;
         let n = ((length - s_min) / ROUTE_STEP) as usize + 2;
         let mut xy = Vec::with_capacity(n);
         let mut heading = Vec::with_capacity(n);
+        let mut kappas = Vec::with_capacity(n);
         let (mut x, mut y, mut th) = (0.0, 0.0, rng.random_range(0.0..std::f64::consts::TAU));
+        // The random bends start after the opening curve, and not before 20 m: the camera
+        // starts on a straight unless the opening curve says otherwise.
+        let free_from = curve.map_or(20.0, |c| (c.start + c.length() + 15.0).max(20.0));
         let mut kappa = 0.0;
         let mut seg_left = 0.0;
         for i in 0..n {
-            if seg_left <= 0.0 {
+            let s = s_min + i as f64 * ROUTE_STEP;
+            if s >= free_from && seg_left <= 0.0 {
                 seg_left = rng.random_range(30.0..110.0);
-                // Straight stretches near the start keep the camera on road at s = 0.
-                kappa = if i > 60 && rng.random_bool(style.curviness) {
+                kappa = if rng.random_bool(style.curviness) {
                     let r = rng.random_range(45.0..180.0);
                     if rng.random_bool(0.5) {
                         1.0 / r
@@ -387,12 +519,20 @@ impl Route {
                     0.0
                 };
             }
+            let k = if s < free_from {
+                curve.map_or(0.0, |c| c.kappa_at(s + 0.5 * ROUTE_STEP))
+            } else {
+                kappa
+            };
             xy.push([x, y]);
             heading.push(th);
-            th += kappa * ROUTE_STEP;
+            kappas.push(k);
+            th += k * ROUTE_STEP;
             x += th.cos() * ROUTE_STEP;
             y += th.sin() * ROUTE_STEP;
-            seg_left -= ROUTE_STEP;
+            if s >= free_from {
+                seg_left -= ROUTE_STEP;
+            }
         }
         let a = style.hill_amplitude;
         let hills = [
@@ -408,9 +548,40 @@ impl Route {
         Route {
             xy,
             heading,
+            kappa: kappas,
             s_min,
             hills,
         }
+    }
+
+    /// The largest curvature towards side `side` (+1 left, -1 right) over `[s0, s1]`:
+    /// positive when that side is the inside of a bend there.
+    fn inner_curvature(&self, s0: f64, s1: f64, side: f64) -> f64 {
+        let last = self.kappa.len() - 1;
+        let i0 = (((s0 - self.s_min) / ROUTE_STEP).floor().max(0.0) as usize).min(last);
+        let i1 = (((s1 - self.s_min) / ROUTE_STEP).ceil().max(0.0) as usize).min(last);
+        self.kappa[i0..=i1]
+            .iter()
+            .map(|k| k * side)
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether a straight object spanning `[s0, s1]` along the route, from lateral distance
+    /// `near` to `far` on side `side`, stays clear of the road: on the inside of a bend a
+    /// straight box bulges towards the road by its sagitta, and past the bend's centre the
+    /// offset curve folds over itself.
+    fn clear_of_road(&self, s0: f64, s1: f64, side: f64, near: f64, far: f64, gap: f64) -> bool {
+        let k = self.inner_curvature(s0 - 2.0, s1 + 2.0, side);
+        if k <= 1e-9 {
+            return true;
+        }
+        let radius = 1.0 / k;
+        let near_radius = radius - near;
+        if radius - far < 2.0 || near_radius <= 0.0 {
+            return false;
+        }
+        let half = 0.5 * (s1 - s0);
+        half * half / (2.0 * near_radius) < gap
     }
 
     fn s_max(&self) -> f64 {
@@ -622,6 +793,8 @@ struct Scene {
     ego_d: f64,
     ego_speed: f64,
     road_half: f64,
+    manoeuvre: Manoeuvre,
+    curve: Option<Curve>,
 }
 
 impl Scene {
@@ -637,12 +810,46 @@ impl Scene {
 
     fn build(rng: &mut ChaCha8Rng, style: TownStyle, cfg: &SynthConfig) -> Scene {
         let dt = 1.0 / cfg.fps;
-        let ego_speed = rng.random_range(6.0..12.0);
-        let travel = ego_speed * dt * (cfg.frames as f64 + 1.0);
-        let view = 260.0;
-        let route = Route::new(rng, 5.0 + travel + view, &style);
         let lanes = style.lanes_per_side as f64;
         let road_half = lanes * LANE_WIDTH + if style.parking { PARKING_WIDTH } else { 0.3 };
+        let manoeuvre = match rng.random_range(0..100) {
+            0..25 => Manoeuvre::Straight,
+            25..60 => Manoeuvre::Bend,
+            _ => Manoeuvre::Turn,
+        };
+        // A car slows down to turn at an intersection: 4-8 m/s at a radius of 13-25 m is
+        // 10-35 degrees/s of yaw; town bends at 6-12 m/s are 2-17 degrees/s.
+        let (ego_speed, radius, angle) = match manoeuvre {
+            Manoeuvre::Straight => (rng.random_range(6.0..12.0), f64::INFINITY, 0.0),
+            Manoeuvre::Bend => (
+                rng.random_range(6.0..12.0),
+                rng.random_range(40.0..150.0),
+                rng.random_range(0.35..1.2),
+            ),
+            Manoeuvre::Turn => {
+                let min = road_half + SIDEWALK_WIDTH + 1.0;
+                (
+                    rng.random_range(4.0..8.0),
+                    rng.random_range(min..min + 12.0),
+                    rng.random_range(1.35..1.75),
+                )
+            }
+        };
+        let travel = ego_speed * dt * (cfg.frames as f64 + 1.0);
+        let curve = (manoeuvre != Manoeuvre::Straight).then(|| {
+            let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            // Starts a little before the camera or within the first 70 % of a 20-frame drive,
+            // so the sequence sees the turn's start, middle or end.
+            let drive = ego_speed * dt * 21.0;
+            Curve {
+                start: rng.random_range(-0.5 * radius * angle..0.7 * drive),
+                kappa: sign / radius,
+                angle: sign * angle,
+                ramp: (0.25 * radius * angle).min(8.0),
+            }
+        });
+        let view = 260.0;
+        let route = Route::new(rng, 5.0 + travel + view, &style, curve);
         let mut scene = Scene {
             route,
             statics: Mesh::default(),
@@ -653,6 +860,8 @@ impl Scene {
             ego_d: -(lanes - 0.5) * LANE_WIDTH,
             ego_speed,
             road_half,
+            manoeuvre,
+            curve,
             style,
         };
         scene.build_ground();
@@ -731,8 +940,15 @@ impl Scene {
                     material: sidewalk,
                 });
                 // Terrain out to 70 m in steps, never folding over itself on tight bends.
+                // On the inside of a bend the strips stop short of the bend's centre.
+                let inner = r.inner_curvature(s - 2.0, s2 + 2.0, side);
+                let limit = if inner > 1e-9 { 0.92 / inner } else { f64::MAX };
                 let mut d_prev = rh + SIDEWALK_WIDTH;
                 for d_next in [rh + SIDEWALK_WIDTH + 6.0, 30.0, 50.0, 70.0] {
+                    let d_next = d_next.min(limit);
+                    if d_next <= d_prev {
+                        break;
+                    }
                     let (a, b) = (side * d_prev, side * d_next);
                     let q = [
                         r.point(s, a, 0.0),
@@ -746,7 +962,36 @@ impl Scene {
             }
             s = s2;
         }
+        // The ground inside the opening curve, where the strips above stop: a disc around
+        // the bend's centre, under the road's inner edge.
+        if let Some((centre, radius)) = self.opening_curve_centre() {
+            let n = 32;
+            let rim: Vec<Vector3<f64>> = (0..=n)
+                .map(|i| {
+                    let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                    let (x, y) = (centre[0] + radius * a.cos(), centre[1] + radius * a.sin());
+                    Vector3::new(x, y, r.ground(x, y))
+                })
+                .collect();
+            let c = Vector3::new(centre[0], centre[1], r.ground(centre[0], centre[1]));
+            for w in rim.windows(2) {
+                mesh.tri(c, w[0], w[1], terrain);
+            }
+        }
         self.statics.tris.extend(mesh.tris);
+    }
+
+    /// Centre (x, y) and clear radius of the opening curve's inside, for a curve tight
+    /// enough that the terrain strips leave its centre open.
+    fn opening_curve_centre(&self) -> Option<([f64; 2], f64)> {
+        let curve = self.curve?;
+        let radius = 1.0 / curve.kappa.abs();
+        if radius > 70.0 / 0.92 {
+            return None;
+        }
+        let mid = curve.start + 0.5 * curve.length();
+        let p = self.route.point(mid, curve.kappa.signum() * radius, 0.0);
+        Some(([p.x, p.y], radius - self.road_half - 0.5))
     }
 
     fn build_roadside(&mut self, rng: &mut ChaCha8Rng) {
@@ -776,13 +1021,29 @@ impl Scene {
                     let setback = rng.random_range(1.5..5.0);
                     let h = rng.random_range(style.building_height.0..style.building_height.1);
                     let d = side * (walk_out + setback + depth / 2.0);
+                    let near = walk_out + setback;
+                    if !self
+                        .route
+                        .clear_of_road(s, s + len, side, near, near + depth, setback)
+                    {
+                        s += len + rng.random_range(0.0..6.0);
+                        continue;
+                    }
                     let (_, th) = self.route.frame(s + len / 2.0);
                     let mut base = self.route.point(s + len / 2.0, d, 0.0);
                     base.z -= 1.5;
                     let m = building_mats[rng.random_range(0..building_mats.len())];
                     self.statics.cuboid(base, th, len, depth, h + 1.5, m);
                 } else {
-                    if rng.random_bool(0.6) {
+                    let wall_clear = self.route.clear_of_road(
+                        s,
+                        s + len,
+                        side,
+                        walk_out + 0.2,
+                        walk_out + 0.6,
+                        0.2,
+                    );
+                    if rng.random_bool(0.6) && wall_clear {
                         let (mat, thick, h) = if rng.random_bool(0.5) {
                             (wall_mat, 0.3, rng.random_range(1.0..2.5))
                         } else {
@@ -796,8 +1057,21 @@ impl Scene {
                     }
                     let mut t = s;
                     while t < s + len {
+                        let off = rng.random_range(2.0..12.0);
+                        let tree_clear = self.route.clear_of_road(
+                            t - 3.0,
+                            t + 3.0,
+                            side,
+                            walk_out + off - 3.0,
+                            walk_out + off + 3.0,
+                            1.0,
+                        );
+                        if !tree_clear {
+                            t += rng.random_range(4.0..9.0);
+                            continue;
+                        }
                         if rng.random_bool(style.tree_prob) {
-                            let d = side * (walk_out + rng.random_range(2.0..12.0));
+                            let d = side * (walk_out + off);
                             let base = self.route.point(t, d, -0.2);
                             let h = rng.random_range(2.0..4.0);
                             self.statics.prism(base, 0.2, h + 0.5, 5, trunk_mat);
@@ -1511,7 +1785,7 @@ fn sequence_seed(seed: u64, town: u32, index: u32) -> u64 {
 /// Generates sequence `index` of `town` for `seed`.
 pub fn generate_sequence(town: u32, index: u32, seed: u64, cfg: &SynthConfig) -> SynthSequence {
     let mut rng = ChaCha8Rng::seed_from_u64(sequence_seed(seed, town, index));
-    let style = town_style(town);
+    let style = sequence_style(town, &mut rng);
     let scene = Scene::build(&mut rng, style.clone(), cfg);
     let k = Intrinsics::from_hfov(cfg.width, cfg.height, cfg.hfov_deg);
     let dt = 1.0 / cfg.fps;
@@ -1535,6 +1809,7 @@ pub fn generate_sequence(town: u32, index: u32, seed: u64, cfg: &SynthConfig) ->
         intrinsics: k,
         extrinsics_carla,
         style,
+        manoeuvre: scene.manoeuvre,
     }
 }
 
@@ -1681,6 +1956,61 @@ pub fn generate_dataset(
             Ok(dir)
         })
         .collect()
+}
+
+// ---------------------------------------------------------------------------------------
+// Motion statistics
+
+/// How much a set of sequences turns: what a pose network can learn rotation from.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RotationStats {
+    pub sequences: usize,
+    /// Frame-to-frame steps counted.
+    pub steps: usize,
+    /// Mean rotation per step, degrees.
+    pub mean_deg: f64,
+    /// 90th percentile of the rotation per step, degrees.
+    pub p90_deg: f64,
+    /// Root mean square of the rotation per step, degrees: the rotational RPE of predicting
+    /// no motion.
+    pub rms_deg: f64,
+    /// Share of sequences whose heading turns by more than 10 degrees from first to last frame.
+    pub turning_share: f64,
+    /// Mean speed, m/s (translation per step times `fps`).
+    pub mean_speed: f64,
+}
+
+impl RotationStats {
+    /// Statistics of camera trajectories (one `Vec` of poses per sequence, frame 0 first).
+    pub fn of_trajectories(trajectories: &[Vec<Isometry3<f64>>], fps: f64) -> RotationStats {
+        let mut steps = Vec::new();
+        let mut metres = 0.0;
+        let mut turning = 0;
+        for poses in trajectories {
+            for w in poses.windows(2) {
+                let m = w[0].inverse() * w[1];
+                steps.push(m.rotation.angle().to_degrees());
+                metres += m.translation.vector.norm();
+            }
+            if let (Some(a), Some(b)) = (poses.first(), poses.last()) {
+                if (a.inverse() * b).rotation.angle().to_degrees() > 10.0 {
+                    turning += 1;
+                }
+            }
+        }
+        let n = steps.len().max(1) as f64;
+        let mut sorted = steps.clone();
+        sorted.sort_by(f64::total_cmp);
+        RotationStats {
+            sequences: trajectories.len(),
+            steps: steps.len(),
+            mean_deg: steps.iter().sum::<f64>() / n,
+            p90_deg: sorted.get(sorted.len() * 9 / 10).copied().unwrap_or(0.0),
+            rms_deg: (steps.iter().map(|a| a * a).sum::<f64>() / n).sqrt(),
+            turning_share: turning as f64 / trajectories.len().max(1) as f64,
+            mean_speed: metres / n * fps,
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------
