@@ -538,7 +538,14 @@ multiversion! {
 
 /// im2col of output rows `y0..y1` for a 3x3, pad 1 conv: `col[(c*9 + ky*3 + kx), j]`, `j` over
 /// the band's pixels, built from shifted row copies.
-fn im2col_3x3_band(inputs: &[&[f32]], h: usize, w: usize, y0: usize, y1: usize, col: &mut [f32]) {
+pub(crate) fn im2col_3x3_band(
+    inputs: &[&[f32]],
+    h: usize,
+    w: usize,
+    y0: usize,
+    y1: usize,
+    col: &mut [f32],
+) {
     let hw = h * w;
     let n = (y1 - y0) * w;
     let mut c_global = 0;

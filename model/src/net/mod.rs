@@ -7,6 +7,7 @@ pub mod depth_decoder;
 pub mod ego_motion;
 pub mod encoder;
 pub mod fast;
+pub mod fast_train;
 pub mod geometric_filter;
 pub mod kernels;
 pub mod motion_encoder;
