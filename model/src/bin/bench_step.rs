@@ -4,6 +4,11 @@
 //! `{"ms_per_frame":..,"fps":..,"params":..,"peak_rss_mb":..}` (or `"ms_per_train_step"`), plus
 //! the backend and sizes.
 //!
+//! With `--train` the burn autodiff step and the fast step (`net::fast_train`) alternate on the
+//! same clip (`--burn-only` / `--fast-only` run one of them); the JSON reports both medians and
+//! `ms_per_train_step` is the fast one. Peak RSS covers the whole process: measure one path
+//! alone (`--fast-only`) for its memory.
+//!
 //! Run: `cargo run --release -p scenefilter-model --bin bench_step [-- --train]`.
 
 use std::time::Instant;
@@ -16,6 +21,7 @@ use burn::tensor::Distribution;
 use clap::Parser;
 use scenefilter_model::backend::{backend_name, default_device};
 use scenefilter_model::loss::{LossConfig, Targets};
+use scenefilter_model::net::fast_train::{FastTrainer, TrainClip};
 use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilterConfig, State, UpsampleMode};
 
 #[derive(Parser, Debug)]
@@ -204,26 +210,66 @@ fn main() -> Result<()> {
         };
         let loss_config = LossConfig::new();
         let mut optimizer = AdamConfig::new().init();
+        // The fast step (net::fast_train) on the same clip, from the same initial weights.
+        let plain = |x: Tensor<5>| scenefilter_model::backend::tensor_to_vec(x).0;
+        let (images_v, flows_v) = (plain(frames.clone()), plain(flows.clone()));
+        let depth_v = plain(targets.depth.clone());
+        let pose_v = scenefilter_model::backend::tensor_to_vec(targets.pose.clone()).0;
+        let ids_v: Vec<u8> =
+            scenefilter_model::backend::int_tensor_to_vec(targets.segmentation.clone())
+                .0
+                .into_iter()
+                .map(|i| i as u8)
+                .collect();
+        let clip = TrainClip {
+            frames: t,
+            height: h,
+            width: w,
+            images: &images_v,
+            flows: &flows_v,
+            class_ids: &ids_v,
+            depth: &depth_v,
+            pose: &pose_v,
+        };
+        let mut fast = (!args.burn_only)
+            .then(|| FastTrainer::new(&model, loss_config.clone(), 1e-5))
+            .transpose()?;
         let warmup = args.warmup.min(1);
-        let mut times = Vec::with_capacity(iters);
+        let (mut times, mut fast_times) = (Vec::with_capacity(iters), Vec::new());
+        // Alternated step by step, so machine load hits both alike.
         for i in 0..warmup + iters {
-            let start = Instant::now();
-            let out = model.forward_sequence(frames.clone(), flows.clone())?;
-            let losses = loss_config.compute(&out, &targets)?;
-            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-            model = optimizer.step(3e-4, model, grads);
-            let total = losses.values().total;
-            let ms = start.elapsed().as_secs_f64() * 1e3;
-            println!("train step {i}: {ms:.0} ms (loss {total:.3})");
-            if i >= warmup {
-                times.push(ms);
+            if !args.fast_only {
+                let start = Instant::now();
+                let out = model.forward_sequence(frames.clone(), flows.clone())?;
+                let losses = loss_config.compute(&out, &targets)?;
+                let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+                model = optimizer.step(3e-4, model, grads);
+                let total = losses.values().total;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                println!("burn train step {i}: {ms:.0} ms (loss {total:.3})");
+                if i >= warmup {
+                    times.push(ms);
+                }
+            }
+            if let Some(fast) = fast.as_mut() {
+                let start = Instant::now();
+                let total = fast.step(&clip, 3e-4)?.total;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                println!("fast train step {i}: {ms:.0} ms (loss {total:.3})");
+                if i >= warmup {
+                    fast_times.push(ms);
+                }
             }
         }
-        let ms = median(times);
+        let burn_ms = (!times.is_empty()).then(|| median(times));
+        let fast_ms = (!fast_times.is_empty()).then(|| median(fast_times));
         println!(
             "{}",
             serde_json::json!({
-                "ms_per_train_step": ms,
+                "ms_per_train_step": fast_ms.or(burn_ms),
+                "path": if fast_ms.is_some() { "fast" } else { "burn" },
+                "fast_ms_per_train_step": fast_ms,
+                "burn_ms_per_train_step": burn_ms,
                 "clip_frames": t,
                 "params": params,
                 "peak_rss_mb": peak_rss_mb(),
