@@ -1,5 +1,6 @@
 //! Checkpoints of a run: `RUN/checkpoints/<name>/` holds the weights (`model.bpk` with its
-//! `model.config.json`), the Adam state (`optimizer.bpk`) and the trainer's position
+//! `model.config.json`), the Adam state (`optimizer.bpk`, and `fast_adam.bin` when the run
+//! uses the fast training step) and the trainer's position
 //! (`state.json`: epoch, clips done in it, global step, the epoch's metric sums). The data
 //! order is a function of (seed, epoch) and the corruptions of (seed, clip), so these are all
 //! a resumed run needs to continue exactly.
@@ -38,6 +39,10 @@ pub struct TrainerState {
     pub best_validation: Option<(f64, usize)>,
 }
 
+/// The fast training step's Adam moments in a checkpoint (`optimizer.bpk` then holds burn's
+/// optimiser, unused by that step).
+pub const FAST_ADAM_FILE: &str = "fast_adam.bin";
+
 /// The `latest.json` pointer.
 #[derive(Serialize, Deserialize)]
 struct Latest {
@@ -70,6 +75,7 @@ pub fn save(
     config: &TrainConfig,
     model: &SceneFilter,
     optimizer: &ModuleOptimizer,
+    fast_adam: Option<&[u8]>,
     state: &TrainerState,
 ) -> Result<PathBuf> {
     // BatchNorm's running statistics hold their latest update aside until synchronised, and a
@@ -89,6 +95,10 @@ pub fn save(
     optimizer
         .save(&opt_path)
         .map_err(|e| checkpoint_error(&opt_path, format!("{e:?}")))?;
+    if let Some(bytes) = fast_adam {
+        let p = tmp.join(FAST_ADAM_FILE);
+        std::fs::write(&p, bytes).map_err(|e| io_error(&p, e))?;
+    }
     let state_path = tmp.join("state.json");
     let text = serde_json::to_string(state).map_err(|source| TrainError::Json {
         path: state_path.clone(),
@@ -125,6 +135,8 @@ pub struct Loaded {
     pub model: SceneFilter,
     /// Adam with its moments.
     pub optimizer: ModuleOptimizer,
+    /// The fast step's Adam moments (`fast_adam.bin`), in a run that uses the fast step.
+    pub fast_adam: Option<Vec<u8>>,
     /// Where to continue.
     pub state: TrainerState,
 }
@@ -154,9 +166,16 @@ pub fn load(dir: &Path, config: &TrainConfig, device: &Device) -> Result<Loaded>
     let optimizer = make_optimizer(config)
         .load(&opt_path)
         .map_err(|e| checkpoint_error(&opt_path, format!("unreadable optimiser state: {e:?}")))?;
+    let fast_path = dir.join(FAST_ADAM_FILE);
+    let fast_adam = if fast_path.is_file() {
+        Some(std::fs::read(&fast_path).map_err(|e| io_error(&fast_path, e))?)
+    } else {
+        None
+    };
     Ok(Loaded {
         model,
         optimizer,
+        fast_adam,
         state,
     })
 }

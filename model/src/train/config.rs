@@ -178,6 +178,15 @@ pub struct TrainConfig {
     /// Sequences left out (`Town03/seq_0042`).
     #[serde(default)]
     pub excluded: Vec<String>,
+    /// Train with the fast CPU step (`net::fast_train`: hand-written backward, same
+    /// gradients as burn autodiff) where it applies (batch size 1, bilinear upsampling);
+    /// `false` (`--burn-step`) uses burn autodiff. A resumed run keeps its step.
+    #[serde(default = "default_fast_step")]
+    pub fast_step: bool,
+}
+
+fn default_fast_step() -> bool {
+    true
 }
 
 impl TrainConfig {
@@ -206,6 +215,7 @@ impl TrainConfig {
             max_val_clips: None,
             workers: default_workers(),
             excluded: Vec::new(),
+            fast_step: default_fast_step(),
         }
     }
 
@@ -382,6 +392,9 @@ pub struct TrainArgs {
     /// Clip decoding threads.
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Train with burn autodiff instead of the fast CPU step.
+    #[arg(long)]
+    pub burn_step: bool,
 }
 
 impl TrainArgs {
@@ -392,6 +405,9 @@ impl TrainArgs {
         }
         if self.corrupted {
             base.corrupted = true;
+        }
+        if self.burn_step {
+            base.fast_step = false;
         }
         if let Some(v) = &self.init_from {
             base.init_from = Some(v.clone());

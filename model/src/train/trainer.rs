@@ -23,7 +23,7 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::batch::{make_batch, predictions};
+use super::batch::{make_batch, predictions, ClipPrediction};
 use super::checkpoint::{self, TrainerState};
 use super::config::TrainConfig;
 use super::log::{self, MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
@@ -34,6 +34,7 @@ use crate::data::loader::{shuffled_order, ClipLoader, LoaderConfig};
 use crate::eval::{
     corruption_transform, run_model, split_name, train_config_path_for, MetricsAccumulator,
 };
+use crate::net::fast_train::{FastTrainer, TrainClip};
 use crate::net::SceneFilter;
 
 /// How a run is driven from outside.
@@ -113,6 +114,7 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
         &config,
         model,
         optimizer,
+        None,
         TrainerState::default(),
         Vec::new(),
         Vec::new(),
@@ -155,6 +157,7 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         &config,
         loaded.model,
         loaded.optimizer,
+        loaded.fast_adam,
         state,
         metrics,
         steps,
@@ -185,6 +188,96 @@ fn progress_bar(control: &RunControl, len: u64, epoch: usize, epochs: usize) -> 
     bar
 }
 
+/// The fast training step for `config`'s run, or `None` where it does not apply (the burn
+/// step, a batch of several clips, transposed-conv upsampling: said once in the log).
+/// `adam` restores its moments from a checkpoint.
+fn fast_trainer(
+    config: &TrainConfig,
+    model: &SceneFilter,
+    adam: Option<&[u8]>,
+) -> Result<Option<FastTrainer>> {
+    if !config.fast_step {
+        return Ok(None);
+    }
+    if config.batch_size != 1 {
+        tracing::warn!(
+            "the fast training step takes one clip per step; batch size {}: burn autodiff step",
+            config.batch_size
+        );
+        return Ok(None);
+    }
+    let mut trainer = match FastTrainer::new(model, config.loss.clone(), config.adam_epsilon as f32)
+    {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::warn!("{e}: burn autodiff step");
+            return Ok(None);
+        }
+    };
+    if let Some(bytes) = adam {
+        trainer
+            .load_adam_bytes(bytes)
+            .map_err(|reason| TrainError::Checkpoint {
+                path: PathBuf::from(checkpoint::FAST_ADAM_FILE),
+                reason,
+            })?;
+    }
+    Ok(Some(trainer))
+}
+
+/// One fast step on `clip`: the losses and the step's metrics.
+fn fast_step(
+    trainer: &mut FastTrainer,
+    clip: &crate::data::carla::Clip,
+    lr: f64,
+) -> Result<(crate::loss::LossValues, MetricsAccumulator)> {
+    let pose: Vec<f32> = clip
+        .relative_motion_6dof()
+        .iter()
+        .flat_map(|m| m.iter().map(|&v| v as f32))
+        .collect();
+    let view = TrainClip {
+        frames: clip.frames,
+        height: clip.height,
+        width: clip.width,
+        images: &clip.images,
+        flows: &clip.flows,
+        class_ids: &clip.class_ids,
+        depth: &clip.depth_m,
+        pose: &pose,
+    };
+    let (values, out) = trainer.step_with_outputs(&view, lr, true)?;
+    let pred = ClipPrediction {
+        frames: clip.frames,
+        height: clip.height,
+        width: clip.width,
+        class_ids: out.class_ids,
+        depth_m: out.depth_m,
+        motion: out.pose,
+    };
+    let mut metrics = MetricsAccumulator::new();
+    metrics.add_clip(clip, &pred, None);
+    metrics.add_losses(values, 1);
+    Ok((values, metrics))
+}
+
+/// A non-finite loss stops the run (the last checkpoint is intact).
+fn check_finite(values: crate::loss::LossValues, state: &TrainerState, epoch: usize) -> Result<()> {
+    if values.total.is_finite() {
+        return Ok(());
+    }
+    Err(TrainError::Config {
+        field: "lr".into(),
+        reason: format!(
+            "the loss became {} at step {} (epoch {}): lower the learning rate; the last \
+             checkpoint is intact",
+            values.total,
+            state.global_step + 1,
+            epoch + 1
+        ),
+    })
+}
+
 /// Saves the weights of `model` as `RUN/weights/<name>.bpk` with the network config and the
 /// training config beside them.
 fn save_weights(run: &Path, name: &str, config: &TrainConfig, model: &SceneFilter) -> Result<()> {
@@ -203,6 +296,7 @@ fn train_loop(
     config: &TrainConfig,
     mut model: SceneFilter,
     mut optimizer: ModuleOptimizer,
+    fast_adam: Option<Vec<u8>>,
     mut state: TrainerState,
     mut metrics: Vec<MetricsRow>,
     mut steps: Vec<StepRow>,
@@ -217,14 +311,31 @@ fn train_loop(
     let steps_path = run.join("steps.csv");
     let metrics_path = run.join("metrics.csv");
     let batch_size = config.batch_size;
+    let mut fast = fast_trainer(config, &model, fast_adam.as_deref())?;
+    // The fast step keeps the weights in its own buffers: `sync` writes them into the module
+    // before anything reads it (checkpoints, validation, saved weights).
+    let sync = |model: SceneFilter, fast: &Option<FastTrainer>| match fast {
+        Some(f) => f.write_into(model),
+        None => model,
+    };
     let checkpoint_now = |model: &SceneFilter,
                           optimizer: &ModuleOptimizer,
+                          fast: &Option<FastTrainer>,
                           state: &TrainerState,
                           steps: &[StepRow],
                           name: &str|
      -> Result<PathBuf> {
         log::write_steps(&steps_path, steps)?;
-        checkpoint::save(run, name, config, model, optimizer, state)
+        let fast_adam = fast.as_ref().map(|f| f.adam_bytes());
+        checkpoint::save(
+            run,
+            name,
+            config,
+            model,
+            optimizer,
+            fast_adam.as_deref(),
+            state,
+        )
     };
     while state.epoch < config.epochs {
         let epoch = state.epoch;
@@ -250,31 +361,29 @@ fn train_loop(
             if clips.len() < batch_size && loader.peek().is_some() {
                 continue;
             }
-            let batch = make_batch(&clips, device)?;
-            let out = model.forward_sequence(batch.frames, batch.flows)?;
-            let losses = config.loss.compute(&out, &batch.targets)?;
-            let values = losses.values();
-            if !values.total.is_finite() {
-                return Err(TrainError::Config {
-                    field: "lr".into(),
-                    reason: format!(
-                        "the loss became {} at step {} (epoch {}): lower the learning rate; \
-                         the last checkpoint is intact",
-                        values.total,
-                        state.global_step + 1,
-                        epoch + 1
-                    ),
-                });
+            let (values, step_metrics) = match fast.as_mut() {
+                Some(trainer) => fast_step(trainer, &clips[0], config.lr)?,
+                None => {
+                    let batch = make_batch(&clips, device)?;
+                    let out = model.forward_sequence(batch.frames, batch.flows)?;
+                    let losses = config.loss.compute(&out, &batch.targets)?;
+                    let values = losses.values();
+                    check_finite(values, &state, epoch)?;
+                    let mut step_metrics = MetricsAccumulator::new();
+                    for (clip, pred) in clips.iter().zip(predictions(&out)) {
+                        step_metrics.add_clip(clip, &pred, None);
+                    }
+                    step_metrics.add_losses(values, clips.len());
+                    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+                    model = optimizer.step(config.lr, model, grads);
+                    (values, step_metrics)
+                }
+            };
+            if fast.is_some() {
+                check_finite(values, &state, epoch)?;
             }
-            let mut step_metrics = MetricsAccumulator::new();
-            for (clip, pred) in clips.iter().zip(predictions(&out)) {
-                step_metrics.add_clip(clip, &pred, None);
-            }
-            step_metrics.add_losses(values, clips.len());
-            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-            model = optimizer.step(config.lr, model, grads);
-
             state.train_metrics.merge(&step_metrics);
+            let clips_done = clips.len();
             state.position += clips.len();
             state.global_step += 1;
             let now = Instant::now();
@@ -292,8 +401,12 @@ fn train_loop(
             clips.clear();
             bar.inc(1);
             bar.set_message(format!(
-                "loss {:.3} (seg {:.3} depth {:.3} pose {:.4})",
-                values.total, values.segmentation, values.depth, values.pose
+                "loss {:.3} (seg {:.3} depth {:.3} pose {:.4}) {:.2} clips/s",
+                values.total,
+                values.segmentation,
+                values.depth,
+                values.pose,
+                clips_done as f64 / dt.max(1e-9)
             ));
 
             let stop_requested = control.stop.load(Ordering::SeqCst)
@@ -303,7 +416,8 @@ fn train_loop(
             let more_in_epoch = state.position < train.len();
             if stop_requested && more_in_epoch {
                 let name = format!("step_{:08}", state.global_step);
-                let dir = checkpoint_now(&model, &optimizer, &state, &steps, &name)?;
+                model = sync(model, &fast);
+                let dir = checkpoint_now(&model, &optimizer, &fast, &state, &steps, &name)?;
                 bar.abandon_with_message(format!("stopped; checkpoint {}", dir.display()));
                 return Ok(RunOutcome::Stopped {
                     checkpoint: dir,
@@ -317,11 +431,20 @@ fn train_loop(
                 && more_in_epoch
             {
                 let name = format!("step_{:08}", state.global_step);
-                checkpoint_now(&model, &optimizer, &state, &steps, &name)?;
+                model = sync(model, &fast);
+                checkpoint_now(&model, &optimizer, &fast, &state, &steps, &name)?;
                 checkpoint::prune_step_checkpoints(run, config.keep_step_checkpoints, &name)?;
             }
         }
         bar.finish();
+        model = sync(model, &fast);
+        tracing::info!(
+            "epoch {}/{}: {:.2} clips/s ({} step)",
+            epoch + 1,
+            config.epochs,
+            state.position as f64 / state.epoch_seconds.max(1e-9),
+            if fast.is_some() { "fast" } else { "burn" }
+        );
 
         // Validation.
         let started = Instant::now();
@@ -384,7 +507,7 @@ fn train_loop(
         state.epoch_seconds = 0.0;
         state.train_metrics = MetricsAccumulator::new();
         let name = format!("epoch_{:04}", state.epoch);
-        checkpoint_now(&model, &optimizer, &state, &steps, &name)?;
+        checkpoint_now(&model, &optimizer, &fast, &state, &steps, &name)?;
         let stop_requested = control.stop.load(Ordering::SeqCst)
             || control
                 .stop_after_steps
