@@ -190,13 +190,21 @@ fn progress_bar(control: &RunControl, len: u64, epoch: usize, epochs: usize) -> 
 
 /// The fast training step for `config`'s run, or `None` where it does not apply (the burn
 /// step, a batch of several clips, transposed-conv upsampling: said once in the log).
-/// `adam` restores its moments from a checkpoint.
+/// `adam` restores its moments from a checkpoint; a resumed run without them (`steps_done`
+/// > 0) stays on the burn step.
 fn fast_trainer(
     config: &TrainConfig,
     model: &SceneFilter,
     adam: Option<&[u8]>,
+    steps_done: u64,
 ) -> Result<Option<FastTrainer>> {
     if !config.fast_step {
+        return Ok(None);
+    }
+    if adam.is_none() && steps_done > 0 {
+        // A checkpoint of the burn step (a run started before the fast step existed, or with
+        // --burn-step): its Adam moments are burn's, so it continues on burn to stay exact.
+        tracing::info!("the checkpoint holds burn's Adam state: continuing with the burn step");
         return Ok(None);
     }
     if config.batch_size != 1 {
@@ -311,7 +319,7 @@ fn train_loop(
     let steps_path = run.join("steps.csv");
     let metrics_path = run.join("metrics.csv");
     let batch_size = config.batch_size;
-    let mut fast = fast_trainer(config, &model, fast_adam.as_deref())?;
+    let mut fast = fast_trainer(config, &model, fast_adam.as_deref(), state.global_step)?;
     // The fast step keeps the weights in its own buffers: `sync` writes them into the module
     // before anything reads it (checkpoints, validation, saved weights).
     let sync = |model: SceneFilter, fast: &Option<FastTrainer>| match fast {
