@@ -283,8 +283,8 @@ pub fn backward(
     for s in (0..n_seg).rev() {
         let (sh, sw) = (fh << (s + 1), fw << (s + 1));
         let (ci, bn) = layout.seg_stages[s];
-        for f in 0..t {
-            relu_backward(&mut g[f], &saved.seg_out[s][f]);
+        for (gf, out) in g.iter_mut().zip(&saved.seg_out[s]) {
+            relu_backward(gf, out);
         }
         let mut dgamma = std::mem::take(&mut grads[bn.gamma]);
         let mut dbeta = std::mem::take(&mut grads[bn.beta]);

@@ -340,6 +340,7 @@ pub fn forward(layout: &Layout, net: &Net, store: &mut ParamStore, clip: &TrainC
     for (l, conv) in net.encoder.iter().enumerate() {
         let mut pooled = Vec::with_capacity(t);
         let mut args = Vec::with_capacity(t);
+        #[allow(clippy::needless_range_loop)] // f indexes the clip and the previous block
         for f in 0..t {
             let input: &[f32] = if l == 0 {
                 &clip.images[f * 3 * hw_in..(f + 1) * 3 * hw_in]

@@ -146,8 +146,8 @@ impl FastTrainer {
     /// Whether tensor `i` is trained by this network (not a BatchNorm buffer, not the
     /// bypassed ConvLSTM of pretrain mode).
     pub fn is_trained(&self, i: usize) -> bool {
-        !self.store.is_buffer(i)
-            && !(self.layout.pretrain && self.store.names[i].starts_with("geometric_filter."))
+        let bypassed = self.layout.pretrain && self.store.names[i].starts_with("geometric_filter.");
+        !self.store.is_buffer(i) && !bypassed
     }
 
     fn check(&self, clip: &TrainClip) -> Result<()> {
