@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the small seed corpora under fuzz/seeds/ from independent tools (rosbags, numpy,
-Pillow, Python's pickle) and the shared fixtures. Run from the repository root:
+Pillow, Python's pickle) and the fixtures of tests/fixtures/. Run from the repository root:
 `python3 fuzz/gen_seeds.py`. Deterministic; the output is committed."""
 import io
 import pickle
@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 ROOT = Path(__file__).resolve().parent
 SEEDS = ROOT / "seeds"
-SHARED = ROOT.parent.parent / "shared" / "fixtures"
+FIXTURES = ROOT.parent / "tests" / "fixtures"  # see tests/fixtures/README.md
 ts = get_typestore(Stores.ROS2_JAZZY)
 T = ts.types
 
@@ -143,12 +143,12 @@ def cdr():
     for i, name in enumerate(TYPES):
         raw = bytes(ts.serialize_cdr(sample(name), name))
         (d / f"{i:02d}_{name.split('/')[-1]}").write_bytes(bytes([i]) + raw)
-    # The shared fixtures (rosbags-written) with their type selector.
+    # The fixtures of tests/fixtures/ (rosbags-written) with their type selector.
     fixture_type = {"camera_info": 4, "clock": 19, "diagnostic_array": 22, "image_32fc1": 3,
                     "image_32fc2": 3, "image_rgb8_padded": 3, "odometry": 16, "path": 17,
                     "pose_stamped": 10, "tf_message": 18}
     for stem, i in fixture_type.items():
-        raw = (SHARED / "cdr" / f"{stem}.cdr").read_bytes()
+        raw = (FIXTURES / "cdr" / f"{stem}.cdr").read_bytes()
         (d / f"fixture_{stem}").write_bytes(bytes([i]) + raw)
     # A big-endian sample.
     be = bytes(ts.serialize_cdr(sample("nav_msgs/msg/Odometry"), "nav_msgs/msg/Odometry",
@@ -172,7 +172,7 @@ def images():
         head = bytes([1, i]) + struct.pack("<HHB", 3, 2, 0) + struct.pack("<I", 2) + b"\x01"
         (d / f"structured_{enc}").write_bytes(head + bytes(range(16)))
     for stem in ("image_32fc1", "image_32fc2", "image_rgb8_padded"):
-        (d / f"fixture_{stem}").write_bytes(b"\x00" + (SHARED / "cdr" / f"{stem}.cdr").read_bytes())
+        (d / f"fixture_{stem}").write_bytes(b"\x00" + (FIXTURES / "cdr" / f"{stem}.cdr").read_bytes())
 
 
 def small_bag(tmp, plugin):
@@ -210,7 +210,7 @@ def bags():
         (d / f"dir_{plugin}").write_bytes(b"\x03" + text.replace(stem, name).encode())
     for plugin in ("mcap", "sqlite3"):
         (d / f"metadata_fixture_{plugin}").write_bytes(
-            b"\x02" + (SHARED / "bags" / plugin / "metadata.yaml").read_bytes())
+            b"\x02" + (FIXTURES / "bags" / plugin / "metadata.yaml").read_bytes())
 
 
 def png(arr, mode):
@@ -221,7 +221,7 @@ def png(arr, mode):
 
 def carla():
     d = reset("carla")
-    fx = SHARED / "carla" / "Town03" / "seq_0042"
+    fx = FIXTURES / "carla" / "Town03" / "seq_0042"
     (d / "0_meta_fixture").write_bytes(b"\x00" + (fx / "meta.pkl").read_bytes())
     (d / "1_meta_fixture").write_bytes(b"\x01" + (fx / "meta.pkl").read_bytes())
     ext = np.stack([np.eye(4)] * 2)

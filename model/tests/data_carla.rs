@@ -1,4 +1,4 @@
-//! The reader against `../shared/fixtures/carla/` (written by Python's pickle, numpy and
+//! The reader against `tests/fixtures/carla/` (written by Python's pickle, numpy and
 //! Pillow): every value of its expected.json; and the errors for broken sequences.
 
 use std::path::{Path, PathBuf};
@@ -10,7 +10,7 @@ use scenefilter_model::data::carla::{
 use scenefilter_model::data::{npy, DataError};
 
 fn fixture_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/carla")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla")
 }
 
 fn probe(key: &str) -> (usize, usize) {

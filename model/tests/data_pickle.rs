@@ -99,9 +99,9 @@ fn numpy_scalars_protocol_2() {
 }
 
 #[test]
-fn the_shared_fixture_meta_uses_nested_lists() {
+fn the_python_fixture_meta_uses_nested_lists() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/fixtures/carla/Town03/seq_0042/meta.pkl");
+        .join("../tests/fixtures/carla/Town03/seq_0042/meta.pkl");
     let meta = read_meta(&path, 1024, 512).unwrap();
     assert_eq!(meta.extrinsics.len(), 3);
     assert_eq!(meta.extrinsics[1][(0, 3)], 12.0);

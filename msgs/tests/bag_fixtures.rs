@@ -1,4 +1,4 @@
-//! Reads the bags written by Python `rosbags` (../shared/fixtures/bags: MCAP and sqlite3)
+//! Reads the bags written by Python `rosbags` (tests/fixtures/bags: MCAP and sqlite3)
 //! and checks every value their expected.json gives.
 
 use std::path::PathBuf;
@@ -9,7 +9,7 @@ use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use serde_json::Value;
 
 fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/bags")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/bags")
 }
 
 fn expected() -> Value {

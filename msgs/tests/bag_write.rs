@@ -397,7 +397,7 @@ fn garbage_and_missing_inputs_name_the_file() {
 
     // A sqlite3 file cut short.
     let db3 = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/fixtures/bags/sqlite3/sqlite3.db3");
+        .join("../tests/fixtures/bags/sqlite3/sqlite3.db3");
     let bytes = std::fs::read(db3).unwrap();
     let cut = tmp.path().join("cut.db3");
     std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();

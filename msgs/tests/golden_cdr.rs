@@ -1,4 +1,4 @@
-//! Golden bytes: every message in `shared/fixtures/cdr/` (serialised by the Python
+//! Golden bytes: every message in `tests/fixtures/cdr/` (serialised by the Python
 //! `rosbags` library with the Jazzy type store) decodes to the values of its JSON twin and
 //! re-encodes to the very same bytes.
 
@@ -11,7 +11,7 @@ use scenefilter_msgs::{
 };
 
 fn fixture_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/cdr")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/cdr")
 }
 
 fn check<T: RosMessage + PartialEq + std::fmt::Debug>(name: &str) {

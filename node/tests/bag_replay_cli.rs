@@ -6,7 +6,7 @@ use std::process::Command;
 use serde_json::Value;
 
 fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/bags")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/bags")
 }
 
 fn run(args: &[&str]) -> (bool, String, String) {

@@ -1,4 +1,4 @@
-//! `carla_to_bag` on the CARLA-layout fixture written by Python (../shared/fixtures/carla):
+//! `carla_to_bag` on the CARLA-layout fixture written by Python (tests/fixtures/carla):
 //! the bag it writes decodes to the probe values of expected.json, and `rosbags` reads it.
 
 use std::path::PathBuf;
@@ -11,7 +11,7 @@ use scenefilter_msgs::tf2_msgs::TFMessage;
 use serde_json::Value;
 
 fn carla_fixture() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/carla")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla")
 }
 
 fn probe(key: &str) -> (usize, usize) {

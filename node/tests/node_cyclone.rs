@@ -17,7 +17,7 @@ fn node_talks_to_cyclone_dds() {
         return;
     }
     let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let config = manifest.join("../../shared/dds/cyclone-loopback.xml");
+    let config = manifest.join("../tests/fixtures/dds/cyclone-loopback.xml");
     let config = config
         .canonicalize()
         .unwrap_or_else(|e| panic!("{}: {e}", config.display()));

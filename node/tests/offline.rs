@@ -12,8 +12,7 @@ fn offline_bag_to_bag_with_metrics() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in");
     let out = dir.path().join("out");
-    let fixture =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/carla");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla");
     let made = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
         .arg(&fixture)
         .arg(&input)

@@ -192,7 +192,7 @@ fn check_rrd(rrd: &Path, min_frames: usize, flags: &[&str]) -> String {
 
 fn fixture_bag(dir: &Path) -> PathBuf {
     let bag = dir.join("bag");
-    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures/carla");
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/carla");
     let out = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
         .arg(fixture)
         .arg(&bag)
@@ -300,10 +300,7 @@ fn bag_replay_logs_while_it_replays_over_dds() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let bag = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/fixtures/bags/mcap"
-    );
+    let bag = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/bags/mcap");
     let rrd = dir.path().join("replayed.rrd");
     let out = Command::new(env!("CARGO_BIN_EXE_bag_replay"))
         .arg(bag)

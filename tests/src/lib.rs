@@ -13,9 +13,9 @@ use std::process::Command;
 /// Set in the environment of a process that runs inside the private namespace.
 pub const NETNS_MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
 
-/// `../shared/fixtures` seen from the repository root.
+/// The test data under `tests/fixtures/` (written by independent tools; see its README.md).
 pub fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures")
 }
 
 /// Ensures the calling test runs in a private network namespace whose only interface is

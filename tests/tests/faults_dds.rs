@@ -407,9 +407,9 @@ fn malformed_samples_from_a_raw_cyclone_writer_are_counted_and_skipped() {
     const DOMAIN: u16 = 116;
     let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let config = manifest
-        .join("../../shared/dds/cyclone-loopback.xml")
+        .join("fixtures/dds/cyclone-loopback.xml")
         .canonicalize()
-        .expect("shared/dds/cyclone-loopback.xml");
+        .expect("tests/fixtures/dds/cyclone-loopback.xml");
     let script = manifest.join("python/malformed_writer.py");
     let import = Command::new("python3")
         .args(["-c", "import cyclonedds"])
