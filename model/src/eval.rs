@@ -30,11 +30,12 @@ use crate::train::batch::{make_batch, predictions, ClipPrediction};
 use crate::train::plots::{line_chart, Series, TRAIN_COLOR, VALIDATION_COLOR};
 use crate::train::{io_error, Result, TrainError};
 
-/// Depth metrics count pixels whose truth lies in `(DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M]`
-/// (the usual protocol caps the range; CARLA's sky sits at the 1000 m far plane).
-pub const DEPTH_EVAL_MIN_M: f64 = 0.1;
+/// Depth metrics count pixels whose truth lies in `(DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M]`: the
+/// project's one range ([`crate::metrics::DEPTH_MIN_M`]), which the node's scoring and
+/// `run_summary` use too.
+pub const DEPTH_EVAL_MIN_M: f64 = crate::metrics::DEPTH_MIN_M;
 /// Upper end of the depth evaluation range, metres.
-pub const DEPTH_EVAL_MAX_M: f64 = 100.0;
+pub const DEPTH_EVAL_MAX_M: f64 = crate::metrics::DEPTH_MAX_M;
 
 /// Metric sums over clips, serialisable (it lives in training checkpoints). Each task is
 /// optional: a baseline that predicts only depth reports only depth.
@@ -157,7 +158,7 @@ impl MetricsAccumulator {
 
     /// Adds one clip's depth maps (metres).
     pub fn add_depth(&mut self, truth: &[f32], pred: &[f32]) {
-        let mut acc = DepthAccumulator::new(DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M);
+        let mut acc = DepthAccumulator::standard();
         acc.add(truth, pred);
         let m = acc.finish();
         let n = m.count as f64;
@@ -945,7 +946,7 @@ pub fn frame_metrics(
 ) -> [(&'static str, Option<f64>); 3] {
     let mut c = ConfusionMatrix::new(NUM_CLASSES);
     c.add(truth_ids, pred_ids, None);
-    let mut d = DepthAccumulator::new(DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M);
+    let mut d = DepthAccumulator::standard();
     d.add(truth_depth, pred_depth);
     let depth = d.finish();
     [

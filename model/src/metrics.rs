@@ -146,8 +146,22 @@ pub struct DepthMetrics {
     pub count: u64,
 }
 
+/// The depth evaluation range of every scorer of the project (`evaluate`, the node's live and
+/// offline scoring, `run_summary`): pixels whose truth lies in `(DEPTH_MIN_M, DEPTH_MAX_M]`
+/// count. The usual protocol caps the range; CARLA's sky sits at its 1000 m far plane and is
+/// left out.
+pub const DEPTH_MIN_M: f64 = 0.1;
+/// Upper end of the depth evaluation range, metres.
+pub const DEPTH_MAX_M: f64 = 100.0;
+
+/// The depth evaluation range as the scorers print it: `0.1-100 m`.
+pub fn depth_range_label() -> String {
+    format!("{DEPTH_MIN_M}-{DEPTH_MAX_M} m")
+}
+
 /// Accumulates depth errors over pixels with truth in `(min_depth, max_depth]`; predictions are
-/// clamped to that range first (the usual protocol).
+/// clamped to that range first (the usual protocol). [`DepthAccumulator::standard`] is the
+/// project's one range ([`DEPTH_MIN_M`], [`DEPTH_MAX_M`]).
 #[derive(Clone, Debug)]
 pub struct DepthAccumulator {
     min_depth: f64,
@@ -165,6 +179,25 @@ impl DepthAccumulator {
             sums: [0.0; 7],
             count: 0,
         }
+    }
+
+    /// An empty accumulator over the project's evaluation range, `(DEPTH_MIN_M, DEPTH_MAX_M]`.
+    pub fn standard() -> Self {
+        Self::new(DEPTH_MIN_M, DEPTH_MAX_M)
+    }
+
+    /// The range counted, `(min, max]` metres.
+    pub fn range(&self) -> (f64, f64) {
+        (self.min_depth, self.max_depth)
+    }
+
+    /// Adds what another accumulator of the same range counted.
+    pub fn merge(&mut self, other: &DepthAccumulator) {
+        assert_eq!(self.range(), other.range(), "depth ranges differ");
+        for (a, b) in self.sums.iter_mut().zip(&other.sums) {
+            *a += b;
+        }
+        self.count += other.count;
     }
 
     /// Adds one depth map pair (metres).
@@ -233,6 +266,63 @@ pub fn ate(estimated: &[Isometry3<f64>], truth: &[Isometry3<f64>]) -> f64 {
         .map(|(e, t)| (e.translation.vector - t.translation.vector).norm_squared())
         .sum();
     (sum / estimated.len() as f64).sqrt()
+}
+
+/// A forward jump of the stamps by more than this many times the median frame step of the
+/// sequence so far starts a new sequence ([`SequenceSplitter`]).
+pub const SEQUENCE_GAP_FACTOR: f64 = 5.0;
+/// ... but a jump of this much or less never does (seconds).
+pub const SEQUENCE_GAP_MIN_S: f64 = 0.5;
+/// Before a sequence has a step to judge by, a jump of more than this starts a new one (s).
+pub const SEQUENCE_GAP_FIRST_S: f64 = 2.0;
+/// Frame steps the median is taken over (the most recent).
+const SEQUENCE_STEPS_KEPT: usize = 64;
+
+/// Where a stream of frames falls into sequences, from the frames' stamps alone, so that every
+/// scorer splits a run the same way and scores each sequence against its own ground truth
+/// (whose trajectory starts afresh): the first frame starts a sequence, and so does a stamp
+/// that goes back (a looping bag) or jumps forward by more than [`SEQUENCE_GAP_FACTOR`] times
+/// the sequence's median step (at least [`SEQUENCE_GAP_MIN_S`]; [`SEQUENCE_GAP_FIRST_S`]
+/// while the sequence has no step yet). `carla_to_bag` separates sequences by 10 s.
+#[derive(Clone, Debug, Default)]
+pub struct SequenceSplitter {
+    last_ns: Option<i64>,
+    steps: Vec<i64>,
+}
+
+impl SequenceSplitter {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether the frame stamped `stamp_ns` (nanoseconds; frames in stream order) starts a
+    /// new sequence. A repeated stamp does not.
+    pub fn starts_sequence(&mut self, stamp_ns: i64) -> bool {
+        let Some(last) = self.last_ns.replace(stamp_ns) else {
+            return true;
+        };
+        let step = stamp_ns.saturating_sub(last);
+        if step == 0 {
+            return false;
+        }
+        let limit_ns = if self.steps.is_empty() {
+            SEQUENCE_GAP_FIRST_S * 1e9
+        } else {
+            let mut sorted = self.steps.clone();
+            sorted.sort_unstable();
+            let median = sorted[sorted.len() / 2] as f64;
+            (SEQUENCE_GAP_FACTOR * median).max(SEQUENCE_GAP_MIN_S * 1e9)
+        };
+        if step < 0 || step as f64 > limit_ns {
+            self.steps.clear();
+            return true;
+        }
+        if self.steps.len() == SEQUENCE_STEPS_KEPT {
+            self.steps.remove(0);
+        }
+        self.steps.push(step);
+        false
+    }
 }
 
 /// Relative pose error per step.
@@ -402,6 +492,52 @@ mod tests {
         let est_rot = [iso(0.0, 0.0, 0.0), iso(1.0, 0.0, 0.1), iso(2.0, 0.0, 0.1)];
         let r = rpe(&est_rot, &truth);
         close(r.rotation_rmse, (0.01f64 / 2.0).sqrt());
+    }
+
+    #[test]
+    fn sequences_split_where_stamps_jump_or_go_back() {
+        const MS: i64 = 1_000_000;
+        let mut s = SequenceSplitter::new();
+        let mut starts = Vec::new();
+        // 10 fps, a 0.3 s dropout (kept), a 1.1 s jump (a new sequence: more than 5 steps of
+        // 0.1 s), a repeated stamp, then stamps back to the start (a looping bag).
+        let stamps = [0, 100, 200, 300, 600, 700, 1800, 1900, 1900, 2000, 0, 100];
+        for (i, t) in stamps.iter().enumerate() {
+            if s.starts_sequence(t * MS) {
+                starts.push(i);
+            }
+        }
+        assert_eq!(starts, [0, 6, 10]);
+        // A slow stream (1 frame/s): a 2.5 s step is a dropout, not a new sequence; 10 s is one.
+        let mut s = SequenceSplitter::new();
+        let starts: Vec<bool> = [0, 1000, 2000, 4500, 5500, 15600]
+            .iter()
+            .map(|t| s.starts_sequence(t * MS))
+            .collect();
+        assert_eq!(starts, [true, false, false, false, false, true]);
+        // Before a step is known, only a jump of more than 2 s starts a sequence.
+        let mut s = SequenceSplitter::new();
+        assert!(s.starts_sequence(0));
+        assert!(!s.starts_sequence(1900 * MS));
+        let mut s = SequenceSplitter::new();
+        assert!(s.starts_sequence(0));
+        assert!(s.starts_sequence(2100 * MS));
+    }
+
+    #[test]
+    fn depth_accumulators_merge_to_the_whole() {
+        let (t, p) = ([1.0, 4.0, 0.05, 50.0], [2.0, 4.0, 5.0, 500.0]);
+        let mut whole = DepthAccumulator::standard();
+        whole.add(&t, &p);
+        let (mut a, mut b) = (DepthAccumulator::standard(), DepthAccumulator::standard());
+        a.add(&t[..2], &p[..2]);
+        b.add(&t[2..], &p[2..]);
+        a.merge(&b);
+        assert_eq!(a.finish(), whole.finish());
+        // 0.05 m is below the range; 500 m predicted is clamped to 100 m.
+        assert_eq!(whole.finish().count, 3);
+        close(whole.finish().abs_rel, (1.0 + 0.0 + 1.0) / 3.0);
+        assert_eq!(depth_range_label(), "0.1-100 m");
     }
 
     #[test]

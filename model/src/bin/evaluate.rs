@@ -146,6 +146,10 @@ fn main() -> Result<()> {
         row(name, s);
     }
     println!(
+        "depth (AbsRel, RMSE, d1) over ground truth in {} (the range every scenefilter scorer uses)",
+        scenefilter_model::metrics::depth_range_label()
+    );
+    println!(
         "beats the baselines: {:?}; {} clips in {:.1} s; report in {}",
         report.beats_baselines,
         report.model.clips,
