@@ -6,26 +6,33 @@
 //! metres, `/ground_truth/odom` nav_msgs/Odometry) and predictions are paired by header
 //! stamp, whichever comes first; each side waits (bounded, [`MAX_UNMATCHED`] stamps) for the
 //! other. Every match gives that frame's score ([`FrameScores`]: mIoU, AbsRel, position
-//! error) and adds to the run's totals ([`Evaluator::finish`]: mIoU, AbsRel, ATE).
+//! error) and adds to the run's totals and to its sequence's ([`Evaluator::finish`]: mIoU,
+//! AbsRel, RMSE, ATE, overall and per sequence). A run falls into sequences where the
+//! predictions' stamps jump or go back ([`SequenceSplitter`]); each sequence's trajectory is
+//! scored from its own first pose, as its ground truth starts afresh. Depth counts over
+//! [`DEPTH_RANGE`], as `evaluate` does.
 
 use std::collections::BTreeMap;
 
 use anyhow::Context as _;
 use nalgebra::Isometry3;
 use scenefilter_model::data::{palette, resize, DepthMap};
-use scenefilter_model::metrics::{ate, ConfusionMatrix, DepthAccumulator};
+use scenefilter_model::metrics::{
+    ate, ConfusionMatrix, DepthAccumulator, SequenceSplitter, DEPTH_MAX_M, DEPTH_MIN_M,
+};
 use scenefilter_msgs::image::{self, Float1Image, GrayImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 
-use crate::pipeline::{FrameOutput, ResetCause};
+use crate::pipeline::FrameOutput;
 
 pub const GT_SEGMENTATION: &str = "/ground_truth/segmentation";
 pub const GT_DEPTH: &str = "/ground_truth/depth";
 pub const GT_ODOM: &str = "/ground_truth/odom";
 
-/// Depth range over which AbsRel is taken (metres; CARLA's far plane is 1000 m).
-pub const DEPTH_RANGE: (f64, f64) = (1e-3, 1000.0);
+/// Depth range over which the depth metrics are taken (metres): the project's one range,
+/// the same as `evaluate`'s ([`scenefilter_model::metrics::DEPTH_MIN_M`]).
+pub const DEPTH_RANGE: (f64, f64) = (DEPTH_MIN_M, DEPTH_MAX_M);
 
 /// Ground truth or predictions kept waiting for their partner, at most this many stamps.
 pub const MAX_UNMATCHED: usize = 64;
@@ -63,6 +70,60 @@ pub struct Metrics {
     pub depth_delta1: Option<f64>,
     pub pose_frames: u64,
     pub ate_m: Option<f64>,
+    /// The depth range counted, `(min, max]` metres.
+    pub depth_range_m: [f64; 2],
+    /// The same metrics per sequence, in stream order.
+    pub sequences: Vec<SequenceMetrics>,
+}
+
+impl Metrics {
+    /// The per-sequence metrics as a Markdown table ([`sequence_table`]).
+    pub fn sequence_table(&self) -> String {
+        sequence_table(&self.sequences, self.depth_range_m)
+    }
+}
+
+/// Per-sequence metrics as a Markdown table (one row a sequence), with the depth range
+/// (`(min, max]` metres) under it.
+pub fn sequence_table(sequences: &[SequenceMetrics], depth_range_m: [f64; 2]) -> String {
+    let f = |v: Option<f64>, digits: usize| v.map_or("n/a".to_owned(), |v| format!("{v:.digits$}"));
+    let mut out = String::from(
+            "| sequence | first stamp (s) | frames | mIoU | depth AbsRel | depth RMSE (m) | ATE (m) |\n\
+             | --- | --- | --- | --- | --- | --- | --- |\n",
+        );
+    for (i, s) in sequences.iter().enumerate() {
+        out.push_str(&format!(
+            "| {} | {:.3} | {} | {} | {} | {} | {} |\n",
+            i + 1,
+            s.first_stamp_ns as f64 * 1e-9,
+            s.frames,
+            f(s.miou, 3),
+            f(s.depth_abs_rel, 3),
+            f(s.depth_rmse_m, 3),
+            f(s.ate_m, 3),
+        ));
+    }
+    out.push_str(&format!(
+        "\ndepth metrics over ground truth in {}-{} m; ATE per sequence from its first pose\n",
+        depth_range_m[0], depth_range_m[1]
+    ));
+    out
+}
+
+/// One sequence's metrics (see [`SequenceSplitter`] for where a sequence starts).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SequenceMetrics {
+    /// Stamp of the sequence's first prediction, nanoseconds.
+    pub first_stamp_ns: i64,
+    pub frames: u64,
+    pub segmentation_frames: u64,
+    pub miou: Option<f64>,
+    pub pixel_accuracy: Option<f64>,
+    pub depth_frames: u64,
+    pub depth_abs_rel: Option<f64>,
+    pub depth_rmse_m: Option<f64>,
+    pub pose_frames: u64,
+    pub ate_m: Option<f64>,
 }
 
 /// One frame's score against its ground truth: one field per ground truth matched (a
@@ -98,24 +159,60 @@ impl FrameScores {
     }
 }
 
-/// One stream segment's trajectory (a reset that restarts the world starts another).
-#[derive(Default)]
-struct Segment {
+/// One sequence's totals.
+struct Sequence {
+    first_stamp_ns: i64,
+    frames: u64,
+    confusion: ConfusionMatrix,
+    seg_frames: u64,
+    depth: DepthAccumulator,
+    depth_frames: u64,
     estimated: Vec<Isometry3<f64>>,
     truth: Vec<Isometry3<f64>>,
 }
 
-/// What the network made of one frame: class ids, depth, pose.
-type Prediction = (Option<GrayImage>, Option<Float1Image>, Isometry3<f64>);
+impl Sequence {
+    fn new(first_stamp_ns: i64) -> Self {
+        Sequence {
+            first_stamp_ns,
+            frames: 0,
+            confusion: ConfusionMatrix::new(palette::NUM_CLASSES),
+            seg_frames: 0,
+            depth: DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1),
+            depth_frames: 0,
+            estimated: Vec::new(),
+            truth: Vec::new(),
+        }
+    }
+
+    /// ATE with both trajectories relative to the sequence's first matched pose, and its
+    /// sum of squares.
+    fn ate(&self) -> Option<(f64, f64)> {
+        if self.truth.is_empty() {
+            return None;
+        }
+        let e0 = self.estimated[0].inverse();
+        let t0 = self.truth[0].inverse();
+        let est: Vec<_> = self.estimated.iter().map(|p| e0 * p).collect();
+        let tru: Vec<_> = self.truth.iter().map(|p| t0 * p).collect();
+        let e = ate(&est, &tru);
+        Some((e, e * e * est.len() as f64))
+    }
+}
+
+/// What the network made of one frame: class ids, depth, pose, and the frame's sequence.
+struct Prediction {
+    class_ids: Option<GrayImage>,
+    depth: Option<Float1Image>,
+    pose: Option<Isometry3<f64>>,
+    sequence: usize,
+}
 
 /// Pairs predictions with ground truth by stamp and scores them.
 #[derive(Default)]
 pub struct Evaluator {
-    confusion: Option<ConfusionMatrix>,
-    seg_frames: u64,
-    depth: Option<DepthAccumulator>,
-    depth_frames: u64,
-    segments: Vec<Segment>,
+    sequences: Vec<Sequence>,
+    splitter: SequenceSplitter,
     gt_seg: BTreeMap<i64, GrayImage>,
     gt_depth: BTreeMap<i64, Float1Image>,
     gt_odom: BTreeMap<i64, Isometry3<f64>>,
@@ -142,15 +239,39 @@ impl Evaluator {
 
     /// A processed frame; scores it against ground truth already there.
     pub fn prediction(&mut self, out: &FrameOutput) -> Option<FrameScores> {
-        if out.reset == Some(ResetCause::StampBackwards) || self.segments.is_empty() {
-            self.segments.push(Segment::default());
-        }
-        self.pred.insert(
+        self.predicted(
             out.stamp_ns,
-            (out.class_ids.clone(), out.depth.clone(), out.pose),
+            out.class_ids.clone(),
+            out.depth.clone(),
+            Some(out.pose),
+        )
+    }
+
+    /// A prediction given by its parts (as a recorded run holds them), frames in stream
+    /// order; scores it against ground truth already there.
+    pub fn predicted(
+        &mut self,
+        stamp_ns: i64,
+        class_ids: Option<GrayImage>,
+        depth: Option<Float1Image>,
+        pose: Option<Isometry3<f64>>,
+    ) -> Option<FrameScores> {
+        if self.splitter.starts_sequence(stamp_ns) || self.sequences.is_empty() {
+            self.sequences.push(Sequence::new(stamp_ns));
+        }
+        let sequence = self.sequences.len() - 1;
+        self.sequences[sequence].frames += 1;
+        self.pred.insert(
+            stamp_ns,
+            Prediction {
+                class_ids,
+                depth,
+                pose,
+                sequence,
+            },
         );
         bounded(&mut self.pred);
-        self.match_stamp(out.stamp_ns)
+        self.match_stamp(stamp_ns)
     }
 
     /// A ground-truth image or odometry of `kind`; scores the prediction of its stamp if
@@ -204,53 +325,54 @@ impl Evaluator {
     }
 
     fn match_stamp(&mut self, stamp: i64) -> Option<FrameScores> {
-        let (ids, depth, pose) = self.pred.get(&stamp)?;
+        let p = self.pred.get(&stamp)?;
+        let seq = &mut self.sequences[p.sequence];
         let mut scores = FrameScores {
             stamp_ns: stamp,
             ..Default::default()
         };
-        if let (Some(ids), Some(truth)) = (ids, self.gt_seg.remove(&stamp)) {
-            let pred = resize::nearest(
-                ids.as_raw(),
-                ids.width() as usize,
-                ids.height() as usize,
-                truth.width() as usize,
-                truth.height() as usize,
-            );
-            let mut frame = ConfusionMatrix::new(palette::NUM_CLASSES);
-            frame.add(truth.as_raw(), &pred, None);
-            scores.miou = Some(frame.mean_iou());
-            self.confusion
-                .get_or_insert_with(|| ConfusionMatrix::new(palette::NUM_CLASSES))
-                .add(truth.as_raw(), &pred, None);
-            self.seg_frames += 1;
-        }
-        if let (Some(d), Some(truth)) = (depth, self.gt_depth.remove(&stamp)) {
-            let pred = resize::depth_aware(
-                &DepthMap {
-                    width: d.width() as usize,
-                    height: d.height() as usize,
-                    data: d.as_raw().clone(),
-                },
-                truth.width() as usize,
-                truth.height() as usize,
-            );
-            let mut frame = DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1);
-            frame.add(truth.as_raw(), &pred);
-            if frame.finish().count > 0 {
-                scores.abs_rel = Some(frame.finish().abs_rel);
+        if let Some(ids) = &p.class_ids {
+            if let Some(truth) = self.gt_seg.remove(&stamp) {
+                let pred = resize::nearest(
+                    ids.as_raw(),
+                    ids.width() as usize,
+                    ids.height() as usize,
+                    truth.width() as usize,
+                    truth.height() as usize,
+                );
+                let mut frame = ConfusionMatrix::new(palette::NUM_CLASSES);
+                frame.add(truth.as_raw(), &pred, None);
+                scores.miou = Some(frame.mean_iou());
+                seq.confusion.merge(&frame);
+                seq.seg_frames += 1;
             }
-            self.depth
-                .get_or_insert_with(|| DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1))
-                .add(truth.as_raw(), &pred);
-            self.depth_frames += 1;
         }
-        if let Some(truth) = self.gt_odom.remove(&stamp) {
-            if let Some(seg) = self.segments.last_mut() {
-                seg.estimated.push(*pose);
-                seg.truth.push(truth);
-                let e = seg.estimated[0].inverse() * pose;
-                let t = seg.truth[0].inverse() * truth;
+        if let Some(d) = &p.depth {
+            if let Some(truth) = self.gt_depth.remove(&stamp) {
+                let pred = resize::depth_aware(
+                    &DepthMap {
+                        width: d.width() as usize,
+                        height: d.height() as usize,
+                        data: d.as_raw().clone(),
+                    },
+                    truth.width() as usize,
+                    truth.height() as usize,
+                );
+                let mut frame = DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1);
+                frame.add(truth.as_raw(), &pred);
+                if frame.finish().count > 0 {
+                    scores.abs_rel = Some(frame.finish().abs_rel);
+                }
+                seq.depth.merge(&frame);
+                seq.depth_frames += 1;
+            }
+        }
+        if let Some(pose) = p.pose {
+            if let Some(truth) = self.gt_odom.remove(&stamp) {
+                seq.estimated.push(pose);
+                seq.truth.push(truth);
+                let e = seq.estimated[0].inverse() * pose;
+                let t = seq.truth[0].inverse() * truth;
                 scores.position_error_m =
                     Some((e.translation.vector - t.translation.vector).norm());
                 scores.truth_pose = Some(truth);
@@ -260,37 +382,54 @@ impl Evaluator {
         (!scores.is_empty()).then_some(scores)
     }
 
-    /// The run's metrics, `None` when no ground truth came.
+    /// The run's metrics, overall and per sequence; `None` when no ground truth came.
     pub fn finish(&self) -> Option<Metrics> {
         if !self.any_truth {
             return None;
         }
+        let mut confusion = ConfusionMatrix::new(palette::NUM_CLASSES);
+        let mut depth = DepthAccumulator::new(DEPTH_RANGE.0, DEPTH_RANGE.1);
+        let (mut seg_frames, mut depth_frames) = (0, 0);
         let (mut sq_sum, mut n) = (0.0, 0usize);
-        for seg in &self.segments {
-            if seg.truth.is_empty() {
-                continue;
+        let mut sequences = Vec::new();
+        for seq in &self.sequences {
+            confusion.merge(&seq.confusion);
+            depth.merge(&seq.depth);
+            seg_frames += seq.seg_frames;
+            depth_frames += seq.depth_frames;
+            let ate = seq.ate();
+            if let Some((_, sq)) = ate {
+                sq_sum += sq;
+                n += seq.truth.len();
             }
-            // Both trajectories relative to the segment's first matched pose.
-            let e0 = seg.estimated[0].inverse();
-            let t0 = seg.truth[0].inverse();
-            let est: Vec<_> = seg.estimated.iter().map(|p| e0 * p).collect();
-            let tru: Vec<_> = seg.truth.iter().map(|p| t0 * p).collect();
-            let e = ate(&est, &tru);
-            sq_sum += e * e * est.len() as f64;
-            n += est.len();
+            let d = seq.depth.finish();
+            sequences.push(SequenceMetrics {
+                first_stamp_ns: seq.first_stamp_ns,
+                frames: seq.frames,
+                segmentation_frames: seq.seg_frames,
+                miou: (seq.seg_frames > 0).then(|| seq.confusion.mean_iou()),
+                pixel_accuracy: (seq.seg_frames > 0).then(|| seq.confusion.pixel_accuracy()),
+                depth_frames: seq.depth_frames,
+                depth_abs_rel: (seq.depth_frames > 0).then_some(d.abs_rel),
+                depth_rmse_m: (seq.depth_frames > 0).then_some(d.rmse),
+                pose_frames: seq.truth.len() as u64,
+                ate_m: ate.map(|(e, _)| e),
+            });
         }
-        let depth = self.depth.as_ref().map(|d| d.finish());
+        let d = depth.finish();
         Some(Metrics {
-            segmentation_frames: self.seg_frames,
-            miou: self.confusion.as_ref().map(|c| c.mean_iou()),
-            mean_accuracy: self.confusion.as_ref().map(|c| c.mean_accuracy()),
-            pixel_accuracy: self.confusion.as_ref().map(|c| c.pixel_accuracy()),
-            depth_frames: self.depth_frames,
-            depth_abs_rel: depth.map(|d| d.abs_rel),
-            depth_rmse_m: depth.map(|d| d.rmse),
-            depth_delta1: depth.map(|d| d.delta1),
+            segmentation_frames: seg_frames,
+            miou: (seg_frames > 0).then(|| confusion.mean_iou()),
+            mean_accuracy: (seg_frames > 0).then(|| confusion.mean_accuracy()),
+            pixel_accuracy: (seg_frames > 0).then(|| confusion.pixel_accuracy()),
+            depth_frames,
+            depth_abs_rel: (depth_frames > 0).then_some(d.abs_rel),
+            depth_rmse_m: (depth_frames > 0).then_some(d.rmse),
+            depth_delta1: (depth_frames > 0).then_some(d.delta1),
             pose_frames: n as u64,
             ate_m: (n > 0).then(|| (sq_sum / n as f64).sqrt()),
+            depth_range_m: [DEPTH_RANGE.0, DEPTH_RANGE.1],
+            sequences,
         })
     }
 }

@@ -71,14 +71,22 @@ impl Summary {
         if let Some(m) = &self.metrics {
             let f = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.4}"));
             s.push_str(&format!(
-                "\nmetrics: mIoU {} ({} frames), depth AbsRel {} ({} frames), ATE {} m ({} poses)",
+                "\nmetrics: mIoU {} ({} frames), depth AbsRel {} RMSE {} m ({} frames, truth in {}-{} m), ATE {} m ({} poses; sequences: {})",
                 f(m.miou),
                 m.segmentation_frames,
                 f(m.depth_abs_rel),
+                f(m.depth_rmse_m),
                 m.depth_frames,
+                m.depth_range_m[0],
+                m.depth_range_m[1],
                 f(m.ate_m),
-                m.pose_frames
+                m.pose_frames,
+                m.sequences.len()
             ));
+            if m.sequences.len() > 1 {
+                s.push('\n');
+                s.push_str(&m.sequence_table());
+            }
         }
         if let Some(p) = &self.metrics_file {
             s.push_str(&format!("\nmetrics saved to {}", p.display()));

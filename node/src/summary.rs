@@ -1,21 +1,24 @@
 //! Scoring a recorded run against the ground truth of its input bag: the demo's summary
-//! table (frames in and out, latency, mIoU, depth AbsRel, ATE).
+//! table (frames in and out, latency, mIoU, depth AbsRel and RMSE, ATE), overall and per
+//! sequence.
 //!
-//! Outputs and ground truth are paired by header stamp. Where the output resolution
-//! differs from the ground truth's, the ground truth is sampled at the nearest pixel of
-//! each output pixel, so the score is taken at the resolution the node published.
+//! The scoring is the node's own ([`crate::ground_truth::Evaluator`]): outputs and ground
+//! truth are paired by header stamp, predictions are brought to the ground truth's
+//! resolution, depth counts over the project's one range (0.1-100 m, as `evaluate`), and
+//! the run falls into sequences where the output stamps jump or go back, each trajectory
+//! scored from its own first pose.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::Isometry3;
-use scenefilter_model::data::palette::NUM_CLASSES;
-use scenefilter_model::metrics::{ate, ConfusionMatrix, DepthAccumulator};
 use scenefilter_msgs::bag::{Bag, BagError, ReadOptions};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::image::{self, ImageError};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
+
+use crate::ground_truth::{Evaluator, SequenceMetrics, TruthKind, DEPTH_RANGE};
 
 /// The topics a run is scored on.
 #[derive(Debug, Clone)]
@@ -54,7 +57,12 @@ pub struct RunSummary {
     pub miou: Option<f64>,
     pub pixel_accuracy: Option<f64>,
     pub depth_abs_rel: Option<f64>,
+    pub depth_rmse_m: Option<f64>,
+    /// The depth range counted, `(min, max]` metres.
+    pub depth_range_m: [f64; 2],
     pub ate_m: Option<f64>,
+    /// The metrics of each sequence.
+    pub sequences: Vec<SequenceMetrics>,
     /// Key/values of the last diagnostics message whose key names a latency.
     pub latency: Vec<(String, String)>,
 }
@@ -63,6 +71,8 @@ pub struct RunSummary {
 pub enum SummaryError {
     #[error(transparent)]
     Bag(#[from] BagError),
+    #[error("ground truth: {0:#}")]
+    Truth(anyhow::Error),
     #[error("{topic} at stamp {stamp_ns} ns: {source}")]
     Image {
         topic: String,
@@ -98,19 +108,6 @@ fn image_stamp(img: &Image) -> i64 {
     img.header.stamp.to_nanos()
 }
 
-/// Samples `truth` (w x h values) at the nearest pixel of each pixel of an `ow` x `oh` grid.
-fn sample_nearest<T: Copy>(truth: &[T], w: usize, h: usize, ow: usize, oh: usize) -> Vec<T> {
-    let mut out = Vec::with_capacity(ow * oh);
-    for y in 0..oh {
-        let sy = ((y as f64 + 0.5) * h as f64 / oh as f64) as usize;
-        for x in 0..ow {
-            let sx = ((x as f64 + 0.5) * w as f64 / ow as f64) as usize;
-            out.push(truth[sy.min(h - 1) * w + sx.min(w - 1)]);
-        }
-    }
-    out
-}
-
 /// Scores the outputs recorded in `outputs` against the ground truth in `input`.
 pub fn summarise(
     input: &Path,
@@ -140,43 +137,46 @@ pub fn summarise(
         }
     };
 
-    let mut confusion = ConfusionMatrix::new(NUM_CLASSES);
-    let mut scored = 0usize;
-    for (stamp, pred) in &seg {
-        let Some(truth) = truth_seg.get(stamp) else {
-            continue;
-        };
-        let p = image::to_mono8(pred).map_err(img_err(&topics.segmentation, *stamp))?;
-        let t = image::to_mono8(truth).map_err(img_err(&topics.truth_segmentation, *stamp))?;
-        let (ow, oh) = (p.width() as usize, p.height() as usize);
-        let t = sample_nearest(t.as_raw(), t.width() as usize, t.height() as usize, ow, oh);
-        confusion.add(&t, p.as_raw(), None);
-        scored += 1;
-    }
-    let mut depth_acc = DepthAccumulator::new(1e-3, 1000.0);
-    let mut depth_frames = 0usize;
-    for (stamp, pred) in &depth {
-        let Some(truth) = truth_depth.get(stamp) else {
-            continue;
-        };
-        let p = image::to_float1(pred).map_err(img_err(&topics.depth, *stamp))?;
-        let t = image::to_float1(truth).map_err(img_err(&topics.truth_depth, *stamp))?;
-        let (ow, oh) = (p.width() as usize, p.height() as usize);
-        let t = sample_nearest(t.as_raw(), t.width() as usize, t.height() as usize, ow, oh);
-        depth_acc.add(&t, p.as_raw());
-        depth_frames += 1;
-    }
-    let mut est = Vec::new();
-    let mut gt = Vec::new();
-    for (stamp, o) in &odom {
-        let (Some(t), Ok(e)) = (truth_odom.get(stamp), Isometry3::try_from(o)) else {
-            continue;
-        };
-        if let Ok(t) = Isometry3::try_from(t) {
-            est.push(e);
-            gt.push(t);
+    // Every output stamp in order, each fed with its ground truth so that the evaluator's
+    // bounded waiting never drops a frame.
+    let mut stamps: Vec<i64> = seg
+        .keys()
+        .chain(depth.keys())
+        .chain(odom.keys())
+        .copied()
+        .collect();
+    stamps.sort_unstable();
+    stamps.dedup();
+    let mut evaluator = Evaluator::new();
+    for stamp in stamps {
+        let ids = seg
+            .get(&stamp)
+            .map(|p| image::to_mono8(p).map_err(img_err(&topics.segmentation, stamp)))
+            .transpose()?;
+        let d = depth
+            .get(&stamp)
+            .map(|p| image::to_float1(p).map_err(img_err(&topics.depth, stamp)))
+            .transpose()?;
+        let pose = odom.get(&stamp).and_then(|o| Isometry3::try_from(o).ok());
+        evaluator.predicted(stamp, ids, d, pose);
+        if let Some(t) = truth_seg.get(&stamp) {
+            evaluator
+                .truth_image(TruthKind::Segmentation, t)
+                .map_err(SummaryError::Truth)?;
+        }
+        if let Some(t) = truth_depth.get(&stamp) {
+            evaluator
+                .truth_image(TruthKind::Depth, t)
+                .map_err(SummaryError::Truth)?;
+        }
+        if let Some(t) = truth_odom.get(&stamp) {
+            // A ground-truth pose that is no rigid motion is left out, as before.
+            if Isometry3::try_from(t).is_ok() {
+                evaluator.truth_odom(t).map_err(SummaryError::Truth)?;
+            }
         }
     }
+    let metrics = evaluator.finish();
     // The last report that saw frames (a report over an idle window has no latencies).
     let latency = diagnostics
         .values()
@@ -191,14 +191,18 @@ pub fn summarise(
         })
         .find(|kv| !kv.is_empty())
         .unwrap_or_default();
+    let m = metrics.as_ref();
     Ok(RunSummary {
         input_frames: frames.len(),
         output_frames: odom.len().max(seg.len()),
-        scored_frames: scored,
-        miou: (scored > 0).then(|| confusion.mean_iou()),
-        pixel_accuracy: (scored > 0).then(|| confusion.pixel_accuracy()),
-        depth_abs_rel: (depth_frames > 0).then(|| depth_acc.finish().abs_rel),
-        ate_m: (est.len() > 1).then(|| ate(&est, &gt)),
+        scored_frames: m.map_or(0, |m| m.segmentation_frames as usize),
+        miou: m.and_then(|m| m.miou),
+        pixel_accuracy: m.and_then(|m| m.pixel_accuracy),
+        depth_abs_rel: m.and_then(|m| m.depth_abs_rel),
+        depth_rmse_m: m.and_then(|m| m.depth_rmse_m),
+        depth_range_m: [DEPTH_RANGE.0, DEPTH_RANGE.1],
+        ate_m: m.and_then(|m| (m.pose_frames > 1).then_some(m.ate_m).flatten()),
+        sequences: m.map(|m| m.sequences.clone()).unwrap_or_default(),
         latency,
     })
 }
@@ -215,26 +219,28 @@ impl RunSummary {
             ("mIoU".to_owned(), f(self.miou, 3)),
             ("pixel accuracy".to_owned(), f(self.pixel_accuracy, 3)),
             ("depth AbsRel".to_owned(), f(self.depth_abs_rel, 3)),
+            ("depth RMSE (m)".to_owned(), f(self.depth_rmse_m, 3)),
+            (
+                "depth range (truth)".to_owned(),
+                format!("{}-{} m", self.depth_range_m[0], self.depth_range_m[1]),
+            ),
             ("ATE (m)".to_owned(), f(self.ate_m, 3)),
+            ("sequences".to_owned(), self.sequences.len().to_string()),
         ];
         rows.extend(self.latency.iter().map(|(k, v)| (k.clone(), v.clone())));
         let mut out = String::from("| metric | value |\n| --- | --- |\n");
         for (k, v) in rows {
             out.push_str(&format!("| {k} | {v} |\n"));
         }
+        if !self.sequences.is_empty() {
+            out.push_str(
+                "\nPer sequence (the overall ATE is the RMS over every sequence's poses):\n\n",
+            );
+            out.push_str(&crate::ground_truth::sequence_table(
+                &self.sequences,
+                self.depth_range_m,
+            ));
+        }
         out
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::sample_nearest;
-
-    #[test]
-    fn nearest_sampling_halves_and_keeps() {
-        let truth: Vec<u8> = (0..16).collect(); // 4x4
-                                                // Each output pixel takes the input pixel under its centre.
-        assert_eq!(sample_nearest(&truth, 4, 4, 2, 2), vec![5, 7, 13, 15]);
-        assert_eq!(sample_nearest(&truth, 4, 4, 4, 4), truth);
     }
 }

@@ -5,12 +5,18 @@
 //! carla_to_bag ROOT OUT_BAG_DIR [--towns 1,3] [--sequences 0-4] [--frames 6] [--fps 10]
 //! ```
 //!
-//! Topics, per frame, stamped at `--fps` (sequences follow each other with a `--gap`, so a
-//! node sees the jump and resets its state):
-//! `/camera/image_raw` (rgb8, native size), `/camera/optical_flow` (32FC2: u, v in pixels,
-//! flow from the previous frame), `/camera/camera_info` (intrinsics from `meta.pkl`, else a
-//! 90 degree horizontal field of view), `/ground_truth/segmentation` (mono8 class ids after
-//! the id-1 shift), `/ground_truth/depth` (32FC1, metres), `/ground_truth/odom`
+//! Frames are stamped at `--fps`. Sequences follow each other with a `--gap` of 10 s
+//! by default: far more than any sensible `reset_gap` of the node (1 s by default), so the
+//! node always resets its state at a sequence boundary, and far more than the 5 frame steps
+//! at which the scorers (`run_summary`, the node's own scoring) start a new sequence, whose
+//! trajectory they score from its own first pose (every sequence's ground truth starts at the
+//! identity). A replay idles through the gap.
+//!
+//! Topics, per frame: `/camera/image_raw` (rgb8, native size), `/camera/optical_flow`
+//! (32FC2: u, v in pixels, flow from the previous frame), `/camera/camera_info`
+//! (intrinsics from `meta.pkl`, else a 90 degree horizontal field of view),
+//! `/ground_truth/segmentation` (mono8 class ids after the id-1 shift),
+//! `/ground_truth/depth` (32FC1, metres), `/ground_truth/odom`
 //! (nav_msgs/Odometry, `odom` -> `camera_link`, REP-103, frame 0 of each sequence at the
 //! identity), `/tf` (the same transform) and `/tf_static` (`camera_link` ->
 //! `camera_optical_frame`). Poses come from the dataset module's one CARLA-to-REP-103
@@ -60,8 +66,10 @@ struct Args {
     /// Frame rate the frames are stamped at.
     #[arg(long, default_value_t = 10.0)]
     fps: f64,
-    /// Seconds between the last frame of a sequence and the first of the next.
-    #[arg(long, default_value_t = 1.0)]
+    /// Seconds between the last frame of a sequence and the first of the next: keep it well
+    /// above the node's `reset_gap` (1 s by default), or the node carries its state from one
+    /// sequence into the next.
+    #[arg(long, default_value_t = 10.0)]
     gap: f64,
     /// Stamp of the first frame, seconds since the epoch.
     #[arg(long, default_value_t = 1_700_000_000.0)]
