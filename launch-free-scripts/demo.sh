@@ -19,6 +19,7 @@ Usage: launch-free-scripts/demo.sh [--short] [--out DIR] [--sequences N] [--fram
   --height H --width W   generated camera resolution (default 256x512)
   --rate R       replay speed (default 1)
   --no-rerun     skip the .rrd (no rerun build needed)
+  -v, --verbose  the processes' own logs too (info and up; RUST_LOG=... chooses yourself)
   --dataset ROOT convert sequences of an existing CARLA-layout dataset (town 10 by
                  default, --towns to choose) instead of generating them
   --towns LIST   with --dataset: the towns to convert, e.g. 2,10
@@ -37,6 +38,7 @@ HEIGHT=256
 WIDTH=512
 RATE=1
 RERUN=1
+VERBOSE=0
 DATASET=""
 TOWNS=10
 while [ $# -gt 0 ]; do
@@ -50,12 +52,24 @@ while [ $# -gt 0 ]; do
         --width) WIDTH="$2"; shift ;;
         --rate) RATE="$2"; shift ;;
         --no-rerun) RERUN=0 ;;
+        -v|--verbose) VERBOSE=1 ;;
         --dataset) DATASET="$(cd "$2" && pwd)"; shift ;;
         --towns) TOWNS="$2"; shift ;;
         *) echo "demo.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
 done
+
+# Quiet by default: the stages, a progress line and the summary; warnings and errors of
+# scenefilter's processes only (RustDDS's routine start/stop noise left out). -v shows the
+# processes' info lines; a RUST_LOG of your own wins over both.
+if [ -z "${RUST_LOG:-}" ]; then
+    if [ "$VERBOSE" = 1 ]; then
+        export RUST_LOG="info,rustdds=warn"
+    else
+        export RUST_LOG="warn,rustdds=off,ros2_client::distributions=error,re_chunk=error"
+    fi
+fi
 
 if [ "$RERUN" = 1 ]; then export SF_FEATURES="${SF_FEATURES:+$SF_FEATURES,}scenefilter-node/rerun"; fi
 
@@ -65,7 +79,8 @@ sf_build synth carla_to_bag perception_node bag_replay bag_record run_summary
 # Everything from here on speaks DDS: keep it in a private network namespace when we can.
 sf_in_private_netns "$0" --out "$OUT" --sequences "$SEQUENCES" --frames "$FRAMES" \
     --height "$HEIGHT" --width "$WIDTH" --rate "$RATE" --towns "$TOWNS" \
-    ${DATASET:+--dataset "$DATASET"} $([ "$RERUN" = 0 ] && echo --no-rerun)
+    ${DATASET:+--dataset "$DATASET"} $([ "$RERUN" = 0 ] && echo --no-rerun) \
+    $([ "$VERBOSE" = 1 ] && echo --verbose)
 
 trap sf_cleanup EXIT
 trap 'exit 130' INT TERM

@@ -19,8 +19,8 @@ if [ "${SCENEFILTER_ALLOW_NETWORK:-0}" != 1 ]; then
     export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
     export ROS_LOCALHOST_ONLY=1
 fi
-# RustDDS reports routine shutdown steps as errors: keep it to real problems.
-export RUST_LOG="${RUST_LOG:-info,rustdds=off}"
+# Logging: each binary's default filter leaves out RustDDS's routine start/stop noise and
+# keeps dependencies to warnings (scenefilter_node::logging); RUST_LOG replaces it.
 
 SF_PIDS=()
 

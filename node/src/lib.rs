@@ -4,6 +4,7 @@
 pub mod allocator;
 pub mod bag_tools;
 pub mod bag_view;
+pub mod logging;
 pub mod raw_cdr;
 pub mod replay;
 pub mod ros_context;

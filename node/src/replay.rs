@@ -511,17 +511,30 @@ pub fn replay(
     };
 
     if let Some(limit) = options.wait_for_subscribers {
+        // ros2-client's own wait for each writer's first matched reader, polled. Asking a
+        // writer's matched count (`get_subscription_count`) instead logs an ERROR at every
+        // ask before the first match, which filled the demo's log. ros2-client drops graph
+        // events when a waiter's channel (8 events) is full, so a wait that may have missed
+        // its match is replaced by a fresh one, which is ready at once when the writer has
+        // matched, twice a second.
+        use futures::FutureExt as _;
         let deadline = Instant::now() + limit;
+        let mut waits: Vec<_> = outs.values().map(|o| (o, first_reader(o, &node))).collect();
+        let mut renewed = Instant::now();
         loop {
-            let waiting: Vec<&str> = outs
-                .values()
-                .filter(|o| o.publisher.get_subscription_count(&node) == 0)
-                .map(|o| o.name.as_str())
-                .collect();
-            if waiting.is_empty() {
+            if renewed.elapsed() >= Duration::from_millis(500) {
+                renewed = Instant::now();
+                for (o, wait) in waits.iter_mut() {
+                    *wait = first_reader(o, &node);
+                }
+            }
+            waits.retain_mut(|(_, wait)| wait.as_mut().now_or_never().is_none());
+            if waits.is_empty() {
                 break;
             }
             if Instant::now() >= deadline || control.is_stopped() {
+                let mut waiting: Vec<&str> = waits.iter().map(|(o, _)| o.name.as_str()).collect();
+                waiting.sort_unstable();
                 summary.problems.push(format!(
                     "no subscriber after {:.1} s on: {}",
                     limit.as_secs_f64(),
@@ -723,6 +736,14 @@ fn play(
     }
     summary.wall = last_publish.saturating_duration_since(started);
     Ok(())
+}
+
+/// Ready once `out`'s writer has matched a reader (ros2-client's own wait).
+fn first_reader<'a>(
+    out: &'a TopicOut,
+    node: &'a ros2_client::Node,
+) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send + 'a>> {
+    Box::pin(out.publisher.wait_for_subscription(node))
 }
 
 fn sleep_unless_stopped(d: Duration, control: &ReplayControl) {

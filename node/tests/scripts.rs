@@ -214,6 +214,11 @@ fn short_demo_prints_its_summary_and_cleans_up() {
         std::fs::write(&log, &out).unwrap();
     }
     assert!(ok, "demo.sh --short failed:\n{out}\n{err}");
+    // Quiet and plain: no error lines, no colour codes in a log that is no terminal.
+    for (name, text) in [("stdout", &out), ("stderr", &err)] {
+        assert!(!text.contains("ERROR"), "an ERROR line on {name}:\n{text}");
+        assert!(!text.contains('\x1b'), "escape codes on {name}:\n{text}");
+    }
     for row in [
         "| frames in | 8 |",
         "| mIoU |",

@@ -113,12 +113,7 @@ fn subscribe<M: RosMessage + Send + Sync + 'static>(
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    scenefilter_node::logging::init("info");
     let args = Args::parse();
 
     let qos = if !args.reliable {

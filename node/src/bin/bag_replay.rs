@@ -111,12 +111,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    scenefilter_node::logging::init("warn");
     let args = Args::parse();
     let bag = Bag::open(&args.bag)?;
 

@@ -22,7 +22,7 @@
 //! `camera_optical_frame`). Poses come from the dataset module's one CARLA-to-REP-103
 //! conversion (`scenefilter_model::data::carla::odom_poses`).
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -385,6 +385,8 @@ fn main() -> anyhow::Result<()> {
     };
     w.write(tf_static, ns, &static_tf)?;
 
+    // A progress bar redrawn in place is for a terminal; a log gets the closing line only.
+    let show_progress = std::io::stderr().is_terminal();
     let started = Instant::now();
     let mut done = 0;
     for (si, s) in sequences.iter().enumerate() {
@@ -407,14 +409,18 @@ fn main() -> anyhow::Result<()> {
             )
             .with_context(|| format!("{}: frame {i}", s.dir.display()))?;
             done += 1;
-            progress(done, total, started, &s.key.to_string());
+            if show_progress {
+                progress(done, total, started, &s.key.to_string());
+            }
             if i + 1 < seq.frames.len() {
                 ns += period_ns;
             }
         }
     }
     let meta = w.finish()?;
-    eprintln!();
+    if show_progress {
+        eprintln!();
+    }
     eprintln!(
         "[carla_to_bag] {}: {} sequences, {done} frames, {} messages, {:.3} s of bag time, in {:.1} s",
         args.out_bag_dir.display(),

@@ -7,13 +7,7 @@ use scenefilter_node::params::CommandLine;
 
 fn main() -> std::process::ExitCode {
     let tuned = scenefilter_node::allocator::keep_freed_memory();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    scenefilter_node::logging::init("info");
     if tuned {
         tracing::debug!("malloc: freed memory is kept for the next frame (see allocator.rs)");
     }
