@@ -31,6 +31,7 @@ TYPES = [
     "geometry_msgs/msg/TransformStamped", "nav_msgs/msg/Odometry", "nav_msgs/msg/Path",
     "tf2_msgs/msg/TFMessage", "rosgraph_msgs/msg/Clock", "diagnostic_msgs/msg/KeyValue",
     "diagnostic_msgs/msg/DiagnosticStatus", "diagnostic_msgs/msg/DiagnosticArray",
+    "sensor_msgs/msg/CompressedImage",
 ]
 
 
@@ -128,6 +129,9 @@ def sample(name):
         "diagnostic_msgs/msg/KeyValue": kv,
         "diagnostic_msgs/msg/DiagnosticStatus": status,
         "diagnostic_msgs/msg/DiagnosticArray": lambda: M(header=header(), status=[status()]),
+        "sensor_msgs/msg/CompressedImage": lambda: M(
+            header=header(), format="jpeg",
+            data=np.frombuffer(b"\xff\xd8\xff\xd9", dtype=np.uint8)),
     }[name]()
 
 
@@ -173,6 +177,17 @@ def images():
         (d / f"structured_{enc}").write_bytes(head + bytes(range(16)))
     for stem in ("image_32fc1", "image_32fc2", "image_rgb8_padded"):
         (d / f"fixture_{stem}").write_bytes(b"\x00" + (FIXTURES / "cdr" / f"{stem}.cdr").read_bytes())
+    # CompressedImage form (selector 2, then the format index of fuzz_targets/image.rs):
+    # small JPEG and PNG files from Pillow, and a JPEG cut short.
+    rgb = (np.arange(8 * 6 * 3, dtype=np.uint32).reshape(6, 8, 3) * 5 % 256).astype(np.uint8)
+    buf = io.BytesIO()
+    PILImage.fromarray(rgb, "RGB").save(buf, format="JPEG", quality=80)
+    jpeg = buf.getvalue()
+    (d / "compressed_jpeg").write_bytes(bytes([2, 0]) + jpeg)
+    (d / "compressed_jpeg_long_format").write_bytes(bytes([2, 2]) + jpeg)
+    (d / "compressed_jpeg_cut").write_bytes(bytes([2, 0]) + jpeg[: len(jpeg) // 2])
+    (d / "compressed_png").write_bytes(bytes([2, 1]) + png(rgb, "RGB"))
+    (d / "compressed_png_grey").write_bytes(bytes([2, 3]) + png(rgb[:, :, 0], "L"))
 
 
 def small_bag(tmp, plugin):

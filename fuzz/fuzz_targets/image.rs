@@ -7,13 +7,18 @@
 //! step itself when bit 31 is set), byte 11 bit 0: fit data to step x height; the rest is
 //! data.
 //!
+//! Byte 0 == 2 (mod 4): a `sensor_msgs/CompressedImage` (msgs/src/compressed.rs): byte 1
+//! picks the `format` (jpeg, png, image_transport's long forms, a compressedDepth one, a
+//! bogus one), the rest is the file.
+//!
 //! Checks: no panic; a decoded image has the message's size; re-encoding the decoded
-//! buffer with the same encoding and byte order gives the message's rows back bit for bit.
+//! buffer with the same encoding and byte order gives the message's rows back bit for bit;
+//! a compressed image decodes to a valid rgb8 image within the size limit, or is refused.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 use scenefilter_msgs::image::{self, EncodeOptions, Encoding};
-use scenefilter_msgs::sensor_msgs::Image;
+use scenefilter_msgs::sensor_msgs::{CompressedImage, Image};
 
 const NAMES: [&str; 10] = [
     "rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16", "16UC1", "32FC1", "32FC2", "yuv422",
@@ -92,9 +97,37 @@ fn check(img: &Image) {
     }
 }
 
+const FORMATS: [&str; 6] = [
+    "jpeg",
+    "png",
+    "rgb8; jpeg compressed bgr8",
+    "mono8; png compressed mono8",
+    "16UC1; compressedDepth png",
+    "tiff",
+];
+
+fn check_compressed(d: &[u8]) {
+    let Some((&f, file)) = d.split_first() else {
+        return;
+    };
+    let msg = CompressedImage {
+        format: FORMATS[f as usize % FORMATS.len()].to_owned(),
+        data: file.to_vec(),
+        ..Default::default()
+    };
+    if let Ok(img) = scenefilter_msgs::compressed::decode(&msg) {
+        assert!(img.width <= image::MAX_SIDE && img.height <= image::MAX_SIDE);
+        assert_eq!(img.encoding, "rgb8");
+        assert!(image::validate(&img).is_ok());
+        assert_eq!(img.data.len(), img.width as usize * img.height as usize * 3);
+    }
+}
+
 fuzz_target!(|data: &[u8]| {
     let Some(&sel) = data.first() else { return };
-    if sel & 1 == 0 {
+    if sel % 4 == 2 {
+        check_compressed(&data[1..]);
+    } else if sel & 1 == 0 {
         if let Ok(img) = scenefilter_msgs::from_cdr::<Image>(&data[1..]) {
             check(&img);
         }

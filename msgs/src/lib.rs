@@ -8,6 +8,7 @@
 pub mod bag;
 pub mod builtin_interfaces;
 pub mod cdr;
+pub mod compressed;
 pub mod diagnostic_msgs;
 pub mod geometry;
 pub mod geometry_msgs;
@@ -69,6 +70,7 @@ macro_rules! for_each_message_type {
             $crate::diagnostic_msgs::KeyValue,
             $crate::diagnostic_msgs::DiagnosticStatus,
             $crate::diagnostic_msgs::DiagnosticArray,
+            $crate::sensor_msgs::CompressedImage,
         ] }
     };
 }

@@ -20,6 +20,18 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
+/// sensor_msgs/CompressedImage: an image file's bytes (`format` "jpeg" or "png", or ROS's
+/// long form such as `"rgb8; jpeg compressed bgr8"`), as image_transport's `compressed`
+/// transport publishes it on `<camera topic>/compressed`. Decode with
+/// [`crate::compressed::decode`].
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
 /// sensor_msgs/RegionOfInterest.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RegionOfInterest {
@@ -100,6 +112,13 @@ ros_message!(
     "sensor_msgs",
     "Image",
     "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n",
+    [Header]
+);
+ros_message!(
+    CompressedImage,
+    "sensor_msgs",
+    "CompressedImage",
+    "std_msgs/Header header\nstring format\nuint8[] data\n",
     [Header]
 );
 ros_message!(

@@ -1,6 +1,8 @@
-//! `bag_replay --rerun`: a bag as Rerun shows it. The camera image, the ground-truth
-//! segmentation and depth (`/ground_truth/segmentation`, `/ground_truth/depth`) where the
-//! bag has them, the camera pose and the ground-truth trajectory from `/ground_truth/odom`
+//! `bag_replay --rerun`: a bag as Rerun shows it. The camera image (`/camera/image_raw`, or
+//! its image_transport twin `/camera/image_raw/compressed`, JPEG or PNG, when the bag has
+//! only that), the ground-truth segmentation and depth (`/ground_truth/segmentation`,
+//! `/ground_truth/depth`) where the bag has them, the camera pose and the ground-truth
+//! trajectory from `/ground_truth/odom`
 //! (or, without it, `/tf` transforms to `camera_link`), and the pinhole of
 //! `/camera/camera_info` (else the default field of view), on the `frame` and `ros_time`
 //! timelines ([`scenefilter_model::viz`]).
@@ -22,13 +24,16 @@ use nalgebra::Isometry3;
 use scenefilter_msgs::bag::{Bag, BagMessage, OnError, ReadOptions};
 use scenefilter_msgs::image;
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
+use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use scenefilter_msgs::tf2_msgs::TFMessage;
 
 use crate::ground_truth::{GT_DEPTH, GT_ODOM, GT_SEGMENTATION};
 use crate::viz::{FrameLog, Pinhole, Plane, RerunSink, Visualizer, DEFAULT_FOV_DEG};
 
 pub const CAMERA: &str = "/camera/image_raw";
+/// The camera as image_transport's `compressed` transport (JPEG or PNG), read when the bag
+/// has it and no raw camera.
+pub const CAMERA_COMPRESSED: &str = "/camera/image_raw/compressed";
 pub const CAMERA_INFO: &str = "/camera/camera_info";
 pub const TF: &str = "/tf";
 /// The child frame whose `/tf` transforms place the camera when there is no odometry.
@@ -52,6 +57,8 @@ enum Part {
 pub struct BagView {
     /// The parts every frame gets, from the topics the bag has.
     parts: Vec<Part>,
+    /// The raw camera, or its compressed twin when the bag has only that.
+    camera_topic: &'static str,
     pose_topic: Option<&'static str>,
     pending: BTreeMap<i64, (FrameLog, Vec<Part>)>,
     camera: Option<Pinhole>,
@@ -72,8 +79,13 @@ impl BagView {
             None
         };
         let mut parts = Vec::new();
+        let camera_topic = if !has(CAMERA) && has(CAMERA_COMPRESSED) {
+            CAMERA_COMPRESSED
+        } else {
+            CAMERA
+        };
         for (topic, part) in [
-            (CAMERA, Part::Camera),
+            (camera_topic, Part::Camera),
             (GT_SEGMENTATION, Part::Segmentation),
             (GT_DEPTH, Part::Depth),
         ] {
@@ -86,6 +98,7 @@ impl BagView {
         }
         BagView {
             parts,
+            camera_topic,
             pose_topic,
             pending: BTreeMap::new(),
             camera: None,
@@ -96,7 +109,7 @@ impl BagView {
 
     /// The topics the view reads.
     pub fn topics(&self) -> Vec<String> {
-        let mut t = vec![CAMERA.to_owned(), CAMERA_INFO.to_owned()];
+        let mut t = vec![self.camera_topic.to_owned(), CAMERA_INFO.to_owned()];
         for (topic, part) in [
             (GT_SEGMENTATION, Part::Segmentation),
             (GT_DEPTH, Part::Depth),
@@ -111,7 +124,7 @@ impl BagView {
 
     /// Whether `topic` is one the view reads.
     pub fn wants(&self, topic: &str) -> bool {
-        topic == CAMERA
+        topic == self.camera_topic
             || topic == CAMERA_INFO
             || (topic == GT_SEGMENTATION && self.parts.contains(&Part::Segmentation))
             || (topic == GT_DEPTH && self.parts.contains(&Part::Depth))
@@ -159,6 +172,16 @@ impl BagView {
                     self.camera = Some(p);
                 }
                 Vec::new()
+            }
+            CAMERA_COMPRESSED if self.camera_topic == CAMERA_COMPRESSED => {
+                let c: CompressedImage = msg.decode()?;
+                let rgb = scenefilter_msgs::compressed::decode_rgb8(&c)?;
+                let plane = Plane {
+                    width: rgb.width(),
+                    height: rgb.height(),
+                    data: rgb.into_raw(),
+                };
+                vec![(c.header.stamp.to_nanos(), Part::Camera, Fill::Rgb(plane))]
             }
             CAMERA => {
                 let img: Image = msg.decode()?;

@@ -21,14 +21,14 @@ use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
+use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
 use serde::{Deserialize, Serialize};
 
 use crate::diagnostics::{Diagnostics, Sources};
 use crate::outputs::{self, Frames, ImageWants};
-use crate::params::{CommandLine, NodeParams, ParamSet, ParamValue, RuntimeParams};
+use crate::params::{CommandLine, ImageTransport, NodeParams, ParamSet, ParamValue, RuntimeParams};
 use crate::pipeline::{load_model, Pipeline, PipelineConfig, PipelineCounters, Wants, WarnLimiter};
 use crate::ros_context::{start_node, RosEnv};
 use crate::slot::LatestSlot;
@@ -306,12 +306,15 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     let image_qos = qos(params.image_reliable, params.image_qos_depth);
     let state_qos = qos(true, params.state_qos_depth);
 
-    let (camera_topic, camera_name) = topic(
-        &mut node,
-        &params.camera_topic,
-        type_name::<Image>(),
-        &input_qos,
-    )?;
+    // The camera: raw, or image_transport's `compressed` on `camera_topic/compressed`.
+    let camera_source = params
+        .image_transport
+        .topic(&cl.resolve_topic(&params.camera_topic));
+    let camera_type = match params.image_transport {
+        ImageTransport::Raw => type_name::<Image>(),
+        ImageTransport::Compressed => type_name::<CompressedImage>(),
+    };
+    let (camera_topic, camera_name) = topic(&mut node, &camera_source, camera_type, &input_qos)?;
     let (flow_topic, flow_name) = topic(
         &mut node,
         &params.flow_topic,
@@ -330,9 +333,22 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         MessageTypeName::new("std_msgs", "Empty"),
         &qos(true, 10),
     )?;
-    let camera_sub = node
-        .create_subscription::<Image>(&camera_topic, None)
-        .map_err(|e| anyhow::anyhow!("subscribe {camera_name}: {e:?}"))?;
+    let (camera_sub, compressed_sub) = match params.image_transport {
+        ImageTransport::Raw => (
+            Some(
+                node.create_subscription::<Image>(&camera_topic, None)
+                    .map_err(|e| anyhow::anyhow!("subscribe {camera_name}: {e:?}"))?,
+            ),
+            None,
+        ),
+        ImageTransport::Compressed => (
+            None,
+            Some(
+                node.create_subscription::<CompressedImage>(&camera_topic, None)
+                    .map_err(|e| anyhow::anyhow!("subscribe {camera_name}: {e:?}"))?,
+            ),
+        ),
+    };
     let flow_sub = node
         .create_subscription::<Image>(&flow_topic, None)
         .map_err(|e| anyhow::anyhow!("subscribe {flow_name}: {e:?}"))?;
@@ -473,22 +489,46 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     );
 
     // The receive side: each loop only deserialises, pairs and hands over.
+    let on_camera = |img: Image| {
+        lock(&shared.diagnostics).input();
+        let stamp = img.header.stamp.to_nanos();
+        let ready = lock(&shared.sync).push_camera(stamp, img, Instant::now());
+        ready.into_iter().for_each(|p| {
+            shared.slot.put(p);
+        });
+    };
     let camera_loop = async {
-        let mut stream = std::pin::pin!(camera_sub.async_stream());
         let mut warn = WarnLimiter::new(Duration::from_secs(10));
-        while let Some(item) = stream.next().await {
-            match item {
-                Ok((img, _)) => {
-                    lock(&shared.diagnostics).input();
-                    let stamp = img.header.stamp.to_nanos();
-                    let ready = lock(&shared.sync).push_camera(stamp, img, Instant::now());
-                    ready.into_iter().for_each(|p| {
-                        shared.slot.put(p);
-                    });
+        if let Some(sub) = &camera_sub {
+            let mut stream = std::pin::pin!(sub.async_stream());
+            while let Some(item) = stream.next().await {
+                match item {
+                    Ok((img, _)) => on_camera(img),
+                    Err(e) => {
+                        count_reject(&shared, "camera_undecodable");
+                        warn.warn("camera_undecodable", &format_args!("{camera_name}: {e:?}"));
+                    }
                 }
-                Err(e) => {
-                    count_reject(&shared, "camera_undecodable");
-                    warn.warn("camera_undecodable", &format_args!("{camera_name}: {e:?}"));
+            }
+        } else if let Some(sub) = &compressed_sub {
+            let mut stream = std::pin::pin!(sub.async_stream());
+            while let Some(item) = stream.next().await {
+                match item {
+                    // A bad or truncated file is a counted rejection, as bad CDR is.
+                    Ok((msg, _)) => match scenefilter_msgs::compressed::decode(&msg) {
+                        Ok(img) => on_camera(img),
+                        Err(e) => {
+                            count_reject(&shared, "camera_compressed_undecodable");
+                            warn.warn(
+                                "camera_compressed_undecodable",
+                                &format_args!("{camera_name}: {e}"),
+                            );
+                        }
+                    },
+                    Err(e) => {
+                        count_reject(&shared, "camera_undecodable");
+                        warn.warn("camera_undecodable", &format_args!("{camera_name}: {e:?}"));
+                    }
                 }
             }
         }

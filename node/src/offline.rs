@@ -19,7 +19,7 @@ use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::Image;
+use scenefilter_msgs::sensor_msgs::{CompressedImage, Image};
 use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
 
@@ -114,12 +114,20 @@ pub fn run(
 ) -> anyhow::Result<Summary> {
     let wall = Instant::now();
     let bag = Bag::open(input).with_context(|| format!("opening bag {}", input.display()))?;
-    let camera_topic = cl.resolve_topic(&params.camera_topic);
+    let camera_topic = params
+        .image_transport
+        .topic(&cl.resolve_topic(&params.camera_topic));
+    let compressed = params.image_transport == crate::params::ImageTransport::Compressed;
     let flow_topic = cl.resolve_topic(&params.flow_topic);
     if bag.topic(&camera_topic).is_none() {
         let names: Vec<&str> = bag.topics().iter().map(|t| t.name.as_str()).collect();
+        let hint = if !compressed && bag.topic(&format!("{camera_topic}/compressed")).is_some() {
+            " or read its compressed twin with --image-transport compressed"
+        } else {
+            ""
+        };
         anyhow::bail!(
-            "bag {} has no camera topic {camera_topic} (topics: {names:?}); remap with -r {camera_topic}:=NAME",
+            "bag {} has no camera topic {camera_topic} (topics: {names:?}); remap with -r {camera_topic}:=NAME{hint}",
             input.display()
         );
     }
@@ -258,7 +266,27 @@ pub fn run(
         let now = clock_base + Duration::from_nanos(msg.log_time_ns.saturating_sub(first));
         let name = msg.topic.name.as_str();
         let pairs = if name == camera_topic || name == flow_topic {
-            let img: Image = match msg.decode() {
+            let decoded = if compressed && name == camera_topic {
+                // image_transport's compressed camera: a bad or truncated file is a
+                // counted rejection, as bad CDR is.
+                match msg.decode::<CompressedImage>() {
+                    Ok(c) => match scenefilter_msgs::compressed::decode(&c) {
+                        Ok(img) => Ok(img),
+                        Err(e) => {
+                            pipeline.count_reject("camera_compressed_undecodable");
+                            tracing::warn!(
+                                "{camera_topic} at {} ns: {e}",
+                                c.header.stamp.to_nanos()
+                            );
+                            continue;
+                        }
+                    },
+                    Err(e) => Err(e),
+                }
+            } else {
+                msg.decode::<Image>()
+            };
+            let img: Image = match decoded {
                 Ok(img) => img,
                 Err(e) => {
                     let cause = if name == camera_topic {

@@ -122,6 +122,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("input_width", Int(0), false, "model input width (frames are resized to it); 0: the width the weights were trained at (WEIGHTS.train.json beside them), else 512"),
         spec("input_height", Int(0), false, "model input height; 0: the height the weights were trained at, else 256"),
         spec("camera_topic", s("/camera/image_raw"), false, "sensor_msgs/Image input: rgb8, bgr8, rgba8, bgra8"),
+        spec("image_transport", s("raw"), false, "camera transport, as image_transport names them: raw (sensor_msgs/Image on camera_topic) | compressed (sensor_msgs/CompressedImage, jpeg or png, on camera_topic/compressed)"),
         spec("flow_topic", s("/camera/optical_flow"), false, "sensor_msgs/Image 32FC2 flow from the previous frame, pixels"),
         spec("camera_info_topic", s("/camera/camera_info"), false, "sensor_msgs/CameraInfo (optional)"),
         spec("reset_topic", s("~/reset"), false, "any message here resets the model state (std_msgs/Empty)"),
@@ -668,6 +669,27 @@ impl Inference {
     }
 }
 
+/// How the camera images come: image_transport's `raw` or `compressed` transport.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageTransport {
+    /// sensor_msgs/Image on `camera_topic`.
+    Raw,
+    /// sensor_msgs/CompressedImage (JPEG or PNG) on `camera_topic` + `/compressed`.
+    Compressed,
+}
+
+impl ImageTransport {
+    /// The topic the camera comes on, given the resolved `camera_topic`.
+    pub fn topic(self, camera_topic: &str) -> String {
+        match self {
+            ImageTransport::Raw => camera_topic.to_owned(),
+            ImageTransport::Compressed => {
+                format!("{}/compressed", camera_topic.trim_end_matches('/'))
+            }
+        }
+    }
+}
+
 /// Where the network comes from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum WeightsSource {
@@ -686,6 +708,8 @@ pub struct NodeParams {
     pub input_width: usize,
     pub input_height: usize,
     pub camera_topic: String,
+    /// How the camera comes (`image_transport`).
+    pub image_transport: ImageTransport,
     pub flow_topic: String,
     pub camera_info_topic: String,
     pub reset_topic: String,
@@ -863,6 +887,16 @@ impl NodeParams {
             input_width: input_side(p, "input_width", trained.map(|t| t.0), 512)?,
             input_height: input_side(p, "input_height", trained.map(|t| t.1), 256)?,
             camera_topic: p.str("camera_topic"),
+            image_transport: match p.str("image_transport").as_str() {
+                "raw" => ImageTransport::Raw,
+                "compressed" => ImageTransport::Compressed,
+                other => {
+                    return Err(invalid(
+                        "image_transport",
+                        format!("`{other}` is not raw or compressed"),
+                    ))
+                }
+            },
             flow_topic: p.str("flow_topic"),
             camera_info_topic: p.str("camera_info_topic"),
             reset_topic: p.str("reset_topic"),
@@ -950,6 +984,20 @@ mod tests {
         assert_eq!(p.runtime.missing_flow, MissingFlow::Zero);
         assert!(!p.image_reliable);
         assert!(CommandLine::help_text("ndarray").contains("sync_slop"));
+        assert_eq!(p.image_transport, ImageTransport::Raw);
+    }
+
+    #[test]
+    fn image_transport_names_the_camera_topic() {
+        let cl = CommandLine::parse(["--image-transport", "compressed"].map(String::from)).unwrap();
+        let p = cl.node_params().unwrap();
+        assert_eq!(p.image_transport, ImageTransport::Compressed);
+        assert_eq!(
+            p.image_transport.topic(&cl.resolve_topic(&p.camera_topic)),
+            "/camera/image_raw/compressed"
+        );
+        let bad = CommandLine::parse(["--image-transport", "theora"].map(String::from)).unwrap();
+        assert!(bad.node_params().is_err());
     }
 
     #[test]

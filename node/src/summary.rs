@@ -16,7 +16,7 @@ use scenefilter_msgs::bag::{Bag, BagError, ReadOptions};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::image::{self, ImageError};
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::Image;
+use scenefilter_msgs::sensor_msgs::{CompressedImage, Image};
 
 use crate::ground_truth::{Evaluator, SequenceMetrics, TruthKind, DEPTH_RANGE};
 
@@ -116,7 +116,17 @@ pub fn summarise(
 ) -> Result<RunSummary, SummaryError> {
     let input = Bag::open(input)?;
     let outputs = Bag::open(outputs)?;
-    let frames = read_topic::<Image>(&input, &topics.camera, image_stamp)?;
+    // The camera's frames, raw or as image_transport's compressed twin.
+    let compressed = format!("{}/compressed", topics.camera);
+    let frames: Vec<i64> = if input.topic(&topics.camera).is_none() {
+        read_topic::<CompressedImage>(&input, &compressed, |c| c.header.stamp.to_nanos())?
+            .into_keys()
+            .collect()
+    } else {
+        read_topic::<Image>(&input, &topics.camera, image_stamp)?
+            .into_keys()
+            .collect()
+    };
     let truth_seg = read_topic::<Image>(&input, &topics.truth_segmentation, image_stamp)?;
     let truth_depth = read_topic::<Image>(&input, &topics.truth_depth, image_stamp)?;
     let truth_odom =

@@ -5,6 +5,9 @@
 //! carla_to_bag ROOT OUT_BAG_DIR [--towns 1,3] [--sequences 0-4] [--frames 6] [--fps 10]
 //! ```
 //!
+//! `--compressed` writes the camera as image_transport's `compressed` transport instead: JPEG
+//! `sensor_msgs/CompressedImage` on `/camera/image_raw/compressed` (`--jpeg-quality`).
+//!
 //! Frames are stamped at `--fps`. Sequences follow each other with a `--gap` of 10 s
 //! by default: far more than any sensible `reset_gap` of the node (1 s by default), so the
 //! node always resets its state at a sequence boundary, and far more than the 5 frame steps
@@ -36,7 +39,7 @@ use scenefilter_msgs::geometry_msgs::{
     Point, Pose, Quaternion, Transform, TransformStamped, Twist, Vector3,
 };
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
+use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 
@@ -81,6 +84,14 @@ struct Args {
     /// Chunk compression: zstd, lz4 or none.
     #[arg(long, default_value = "zstd")]
     compression: String,
+    /// Write the camera as image_transport's `compressed` transport (JPEG
+    /// sensor_msgs/CompressedImage on /camera/image_raw/compressed) instead of raw images;
+    /// the node reads it with `--image-transport compressed`.
+    #[arg(long)]
+    compressed: bool,
+    /// With --compressed: JPEG quality, 1-100.
+    #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg_quality: u8,
 }
 
 /// `0-4,7` to the set of indices it names.
@@ -110,6 +121,8 @@ fn parse_ranges(text: &str) -> anyhow::Result<Vec<(u32, u32)>> {
 
 struct Topics {
     image: TopicId,
+    /// `Some(quality)`: the camera goes out as JPEG CompressedImage.
+    jpeg_quality: Option<u8>,
     flow: TopicId,
     info: TopicId,
     seg: TopicId,
@@ -186,15 +199,20 @@ fn write_frame(
     let optical = Header::new(stamp, OPTICAL_FRAME);
     let (width, height) = (frame.rgb.width() as usize, frame.rgb.height() as usize);
 
-    let rgb = image_msg(
-        &optical,
-        width,
-        height,
-        "rgb8",
-        width * 3,
-        frame.rgb.as_raw().clone(),
-    );
-    w.write(t.image, ns, &rgb)?;
+    if let Some(quality) = t.jpeg_quality {
+        let jpeg = scenefilter_msgs::compressed::encode_jpeg(optical.clone(), &frame.rgb, quality)?;
+        w.write(t.image, ns, &jpeg)?;
+    } else {
+        let rgb = image_msg(
+            &optical,
+            width,
+            height,
+            "rgb8",
+            width * 3,
+            frame.rgb.as_raw().clone(),
+        );
+        w.write(t.image, ns, &rgb)?;
+    }
 
     // Planar [2,H,W] to interleaved (u, v) per pixel, little-endian floats.
     let plane = width * height;
@@ -349,7 +367,12 @@ fn main() -> anyhow::Result<()> {
     )?;
     let camera_qos = [QosProfile::reliable(10)];
     let topics = Topics {
-        image: w.add_topic_for::<Image>("/camera/image_raw", &camera_qos)?,
+        image: if args.compressed {
+            w.add_topic_for::<CompressedImage>("/camera/image_raw/compressed", &camera_qos)?
+        } else {
+            w.add_topic_for::<Image>("/camera/image_raw", &camera_qos)?
+        },
+        jpeg_quality: args.compressed.then_some(args.jpeg_quality),
         flow: w.add_topic_for::<Image>("/camera/optical_flow", &camera_qos)?,
         info: w.add_topic_for::<CameraInfo>("/camera/camera_info", &camera_qos)?,
         seg: w.add_topic_for::<Image>("/ground_truth/segmentation", &camera_qos)?,
