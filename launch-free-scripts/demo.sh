@@ -73,8 +73,10 @@ fi
 
 if [ "$RERUN" = 1 ]; then export SF_FEATURES="${SF_FEATURES:+$SF_FEATURES,}scenefilter-node/rerun"; fi
 
-echo "== building"
+# Printed once: the run re-executed in a private namespace below builds (checks) again.
+[ -n "${SF_DEMO_BUILT:-}" ] || echo "== building"
 sf_build synth carla_to_bag perception_node bag_replay bag_record run_summary
+export SF_DEMO_BUILT=1
 
 # Everything from here on speaks DDS: keep it in a private network namespace when we can.
 sf_in_private_netns "$0" --out "$OUT" --sequences "$SEQUENCES" --frames "$FRAMES" \
