@@ -1,7 +1,7 @@
 //! End to end through `bag_replay` on the shipped weights, over loopback DDS in a private
 //! network namespace: the test writes a short CARLA-like bag (the `synth` generator's test
 //! town at 256x128, camera, flow and camera_info, with a few bad frames in it), starts
-//! `perception_node` with no weights argument (the shipped `scenefilter_default`, 128x64),
+//! `perception_node` with no weights argument (the shipped `scenefilter_default`),
 //! replays the bag into it with `bag_replay --loop`, stops the replay after the second
 //! pass, and checks every output against what the replayer actually sent (the test taps
 //! `/camera/image_raw` too): one output per good frame and per topic, in order, with the
@@ -37,8 +37,12 @@ const FRAMES: usize = 8;
 const BAG_W: usize = 256;
 const BAG_H: usize = 128;
 /// The shipped weights' input (their .train.json), the default output size.
-const OUT_W: u32 = 128;
-const OUT_H: u32 = 64;
+fn out_size() -> (u32, u32) {
+    let (w, h) =
+        scenefilter_node::params::trained_input_size(&scenefilter_node::params::shipped_weights())
+            .expect("the shipped weights' .train.json");
+    (w as u32, h as u32)
+}
 const FRAME_ID: &str = "camera_optical_frame";
 /// Keep last this many of every topic the test subscribes to.
 const DEPTH: usize = 100;
@@ -399,13 +403,14 @@ fn check(r: &Outputs, sent: &[Time], plan: &Plan) {
             stamps, expect,
             "{topic}: one image per good frame, in order"
         );
+        let (out_w, out_h) = out_size();
         for img in imgs {
             assert_eq!(
                 (img.encoding.as_str(), img.width, img.height),
-                (encoding, OUT_W, OUT_H),
+                (encoding, out_w, out_h),
                 "{topic}"
             );
-            assert_eq!(img.data.len(), (OUT_W * OUT_H) as usize * bytes_per_pixel);
+            assert_eq!(img.data.len(), (out_w * out_h) as usize * bytes_per_pixel);
             assert_eq!(img.header.frame_id, FRAME_ID, "{topic} frame id");
             image::decode(img).expect("a well-formed image");
         }

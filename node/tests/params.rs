@@ -126,9 +126,12 @@ robot:
     assert_eq!(p.camera_frame, "cam_by_name");
     assert_eq!(p.runtime.reset_gap, 3.0);
     assert_eq!(p.input_width, 256);
+    let (_, shipped_height) =
+        scenefilter_node::params::trained_input_size(&scenefilter_node::params::shipped_weights())
+            .unwrap();
     assert_eq!(
         p.input_height,
-        64, // the shipped weights' own size, not 48
+        shipped_height, // the shipped weights' own size, not 48
         "the /robot/scenefilter block is for another namespace"
     );
     assert_eq!(p.camera_topic, "/front/image");
@@ -176,9 +179,14 @@ fn bad_parameters_are_named() {
 #[test]
 fn input_size_defaults_to_what_the_weights_were_trained_at() {
     let shipped = scenefilter_node::params::shipped_weights();
+    let train: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(shipped.with_extension("train.json")).unwrap(),
+    )
+    .unwrap();
+    let side = |k: &str| train[k].as_u64().unwrap() as usize;
     assert_eq!(
         scenefilter_node::params::trained_input_size(&shipped),
-        Some((128, 64))
+        Some((side("width"), side("height")))
     );
     let missing = std::path::Path::new("/nonexistent/weights.bpk");
     assert_eq!(scenefilter_node::params::trained_input_size(missing), None);

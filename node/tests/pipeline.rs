@@ -349,14 +349,17 @@ fn missing_weights_name_the_way_out() {
     );
 }
 
-/// A pipeline on the shipped weights (128x64 input, from their .train.json).
+/// A pipeline on the shipped weights (their input size from their .train.json).
 fn shipped(extra: &[&str]) -> Pipeline {
     let weights = scenefilter_node::params::shipped_weights();
     let mut args = vec!["--weights", weights.to_str().unwrap()];
     args.extend_from_slice(extra);
     let cl = CommandLine::parse(args).unwrap();
     let params = cl.node_params().unwrap();
-    assert_eq!((params.input_width, params.input_height), (128, 64));
+    assert_eq!(
+        Some((params.input_width, params.input_height)),
+        scenefilter_node::params::trained_input_size(&weights)
+    );
     let (model, _) = load_model(&params).unwrap();
     Pipeline::new(model, PipelineConfig::from_params(&params))
 }

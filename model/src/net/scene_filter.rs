@@ -564,15 +564,15 @@ mod tests {
     }
 
     #[test]
-    fn the_small_preset_is_the_shipped_weights_config() {
+    fn the_seed_preset_is_the_shipped_weights_config() {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/weights/scenefilter_default.config.json"
         );
         let shipped: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-        let small = serde_json::to_value(SceneFilterConfig::small(22)).unwrap();
-        assert_eq!(small, shipped);
+        let seed = serde_json::to_value(SceneFilterConfig::seed()).unwrap();
+        assert_eq!(seed, shipped);
     }
 
     #[test]
