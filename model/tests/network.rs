@@ -99,8 +99,9 @@ fn recurrent_state_changes_outputs_and_reset_restores_a_fresh_stream() {
     let first = model.step(&mut state, frame.clone(), flow.clone()).unwrap();
     let mut cloned = state.clone();
     let second = model.step(&mut state, frame.clone(), flow.clone()).unwrap();
-    // The same frame again gives other outputs: the state carries memory.
-    assert!(max_abs_diff(first.depth.clone(), second.depth.clone()) > 0.0);
+    // The same frame again gives other outputs: the state carries memory. (Logits, since a
+    // random network's depth can sit at its clamp everywhere and not move.)
+    assert!(max_abs_diff(first.segmentation.clone(), second.segmentation.clone()) > 0.0);
     // A clone of the state continues identically.
     let second_from_clone = model
         .step(&mut cloned, frame.clone(), flow.clone())
