@@ -270,7 +270,10 @@ fn twenty_frame_sequences_turn_and_vary_in_look() {
     // sequences had an RMS of 0.003 degrees per step.
     assert!(stats.rms_deg > 0.5, "{stats:?}");
     assert!(stats.turning_share > 0.4, "{stats:?}");
-    assert!(stats.turning_share < 0.95, "some sequences must drive straight: {stats:?}");
+    assert!(
+        stats.turning_share < 0.95,
+        "some sequences must drive straight: {stats:?}"
+    );
     // A car in a town: at most ~40 degrees/s of yaw, ~4 degrees per step at 10 fps.
     assert!(stats.p90_deg < 4.5, "{stats:?}");
     assert_eq!(manoeuvres.len(), 3, "{manoeuvres:?}");
