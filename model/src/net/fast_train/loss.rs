@@ -55,14 +55,7 @@ pub fn losses_and_grads(
                 if Some(y) == ignore {
                     continue;
                 }
-                let mut m = f32::NEG_INFINITY;
-                for c in 0..classes {
-                    m = m.max(l[c * hw + p]);
-                }
-                let mut s = 0.0f32;
-                for c in 0..classes {
-                    s += (l[c * hw + p] - m).exp();
-                }
+                let (m, s) = max_and_sum_exp(l, classes, hw, p);
                 let log_p = l[y * hw + p] - m - s.ln();
                 let w = class_weight(y);
                 num -= (w * log_p) as f64;
@@ -86,14 +79,7 @@ pub fn losses_and_grads(
                 if Some(y) == ignore {
                     continue;
                 }
-                let mut m = f32::NEG_INFINITY;
-                for c in 0..classes {
-                    m = m.max(l[c * hw + p]);
-                }
-                let mut s = 0.0f32;
-                for c in 0..classes {
-                    s += (l[c * hw + p] - m).exp();
-                }
+                let (m, s) = max_and_sum_exp(l, classes, hw, p);
                 let k = class_weight(y) * seg_scale;
                 for c in 0..classes {
                     let softmax = (l[c * hw + p] - m).exp() / s;
@@ -188,4 +174,18 @@ pub fn losses_and_grads(
             pose: g_pose,
         },
     )
+}
+
+/// The largest logit of pixel `p` over `classes` planes of `hw` pixels, and the sum of the
+/// logits' exponentials shifted by it: the stable softmax denominator (log-sum-exp = m + ln s).
+fn max_and_sum_exp(logits: &[f32], classes: usize, hw: usize, p: usize) -> (f32, f32) {
+    let mut m = f32::NEG_INFINITY;
+    for c in 0..classes {
+        m = m.max(logits[c * hw + p]);
+    }
+    let mut s = 0.0f32;
+    for c in 0..classes {
+        s += (logits[c * hw + p] - m).exp();
+    }
+    (m, s)
 }
