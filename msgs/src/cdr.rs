@@ -34,7 +34,7 @@ pub enum CdrError {
 }
 
 /// Serialises a message as little-endian CDR with its encapsulation header.
-pub fn to_cdr<T: crate::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
+pub fn to_cdr<T: crate::message::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
     encode_named(msg, &T::type_name())
 }
 
@@ -42,7 +42,7 @@ pub fn to_cdr<T: crate::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
 ///
 /// Up to three bytes after the body are accepted: writers may pad a sample to a multiple
 /// of four (the options field then says how many), anything longer is an error.
-pub fn from_cdr<T: crate::RosMessage>(bytes: &[u8]) -> Result<T, CdrError> {
+pub fn from_cdr<T: crate::message::RosMessage>(bytes: &[u8]) -> Result<T, CdrError> {
     decode_named(bytes, &T::type_name())
 }
 
@@ -81,7 +81,7 @@ pub fn decode_named<T: DeserializeOwned>(bytes: &[u8], type_name: &str) -> Resul
 }
 
 /// Encodes any serde value as little-endian CDR with its header (for types that are not
-/// [`crate::RosMessage`], such as wrappers used in tests).
+/// [`crate::message::RosMessage`], such as wrappers used in tests).
 pub fn encode_named<T: Serialize>(msg: &T, type_name: &str) -> Result<Vec<u8>, CdrError> {
     let body = cdr_encoding::to_vec::<T, LittleEndian>(msg).map_err(|source| CdrError::Encode {
         type_name: type_name.to_owned(),

@@ -19,58 +19,9 @@ pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod tf2_msgs;
 
+mod message;
+mod message_types;
 mod schema;
 
 pub use cdr::{from_cdr, to_cdr, CdrError};
-
-/// A ROS 2 message type: its name as ROS spells it and its `.msg` definition.
-pub trait RosMessage: serde::Serialize + serde::de::DeserializeOwned {
-    /// The package, e.g. `sensor_msgs`.
-    const PACKAGE: &'static str;
-    /// The type's short name, e.g. `Image`.
-    const NAME: &'static str;
-
-    /// The full ROS 2 name, `sensor_msgs/msg/Image`, as rosbag2 metadata writes it.
-    fn type_name() -> String {
-        format!("{}/msg/{}", Self::PACKAGE, Self::NAME)
-    }
-
-    /// The `ros2msg` schema text: this type's `.msg` text, then each type it depends on
-    /// after a line of 80 `=` and `MSG: pkg/Type`, as MCAP and rosbag2 store it.
-    fn definition() -> String;
-}
-
-/// Calls `$m!(args..., [type, type, ...])` with every message type this crate defines, in
-/// a fixed order (that of [`bag::decode::known_types`]): the one list that the by-name
-/// decoder, the tools and the `cdr` fuzz target all dispatch on.
-#[macro_export]
-macro_rules! for_each_message_type {
-    ($m:ident $(, $arg:expr)*) => {
-        $m! { $($arg,)* [
-            $crate::builtin_interfaces::Time,
-            $crate::builtin_interfaces::Duration,
-            $crate::std_msgs::Header,
-            $crate::sensor_msgs::Image,
-            $crate::sensor_msgs::CameraInfo,
-            $crate::sensor_msgs::RegionOfInterest,
-            $crate::geometry_msgs::Vector3,
-            $crate::geometry_msgs::Point,
-            $crate::geometry_msgs::Quaternion,
-            $crate::geometry_msgs::Pose,
-            $crate::geometry_msgs::PoseStamped,
-            $crate::geometry_msgs::PoseWithCovariance,
-            $crate::geometry_msgs::Twist,
-            $crate::geometry_msgs::TwistWithCovariance,
-            $crate::geometry_msgs::Transform,
-            $crate::geometry_msgs::TransformStamped,
-            $crate::nav_msgs::Odometry,
-            $crate::nav_msgs::Path,
-            $crate::tf2_msgs::TFMessage,
-            $crate::rosgraph_msgs::Clock,
-            $crate::diagnostic_msgs::KeyValue,
-            $crate::diagnostic_msgs::DiagnosticStatus,
-            $crate::diagnostic_msgs::DiagnosticArray,
-            $crate::sensor_msgs::CompressedImage,
-        ] }
-    };
-}
+pub use message::RosMessage;
