@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The scenefilter seed network in PyTorch, layer for layer the architecture of
-`model/src/net/` (same sizes, same op order), for a side-by-side CPU timing against
+`model/net/src/` (same sizes, same op order), for a side-by-side CPU timing against
 `bench_step`. Run by hand, not by CI:
 
     pip install torch

@@ -5,7 +5,7 @@
 //! trajectory from `/ground_truth/odom`
 //! (or, without it, `/tf` transforms to `camera_link`), and the pinhole of
 //! `/camera/camera_info` (else the default field of view), on the `frame` and `ros_time`
-//! timelines ([`scenefilter_model::viz`]).
+//! timelines ([`scenefilter_viz`]).
 //!
 //! Messages are gathered by header stamp into one [`FrameLog`] a frame, given out once every
 //! topic the bag has for that stamp came (or, for stamps some topic never reaches, when

@@ -16,10 +16,10 @@ use std::collections::BTreeMap;
 
 use anyhow::Context as _;
 use nalgebra::Isometry3;
-use scenefilter_model::data::{palette, resize, DepthMap};
-use scenefilter_model::metrics::{
+use scenefilter_data::metrics::{
     ate, ConfusionMatrix, DepthAccumulator, SequenceSplitter, DEPTH_MAX_M, DEPTH_MIN_M,
 };
+use scenefilter_data::{palette, resize, DepthMap};
 use scenefilter_msgs::image::{self, Float1Image, GrayImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
@@ -31,7 +31,7 @@ pub const GT_DEPTH: &str = "/ground_truth/depth";
 pub const GT_ODOM: &str = "/ground_truth/odom";
 
 /// Depth range over which the depth metrics are taken (metres): the project's one range,
-/// the same as `evaluate`'s ([`scenefilter_model::metrics::DEPTH_MIN_M`]).
+/// the same as `evaluate`'s ([`scenefilter_data::metrics::DEPTH_MIN_M`]).
 pub const DEPTH_RANGE: (f64, f64) = (DEPTH_MIN_M, DEPTH_MAX_M);
 
 /// Ground truth or predictions kept waiting for their partner, at most this many stamps.

@@ -19,7 +19,9 @@ use std::io::IsTerminal;
 /// scenefilter's own `tracing` targets: the library crates and the binaries.
 const OWN_TARGETS: &[&str] = &[
     "scenefilter_node",
-    "scenefilter_model",
+    "scenefilter_net",
+    "scenefilter_data",
+    "scenefilter_viz",
     "scenefilter_msgs",
     "perception_node",
     "bag_replay",

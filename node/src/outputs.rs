@@ -4,7 +4,7 @@
 //! dt, and the `odom -> camera_link` transform.
 
 use nalgebra::Vector3;
-use scenefilter_model::data::palette;
+use scenefilter_data::palette;
 use scenefilter_msgs::geometry_msgs::{PoseStamped, TransformStamped};
 use scenefilter_msgs::image::{self, ImageError, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;

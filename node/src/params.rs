@@ -7,7 +7,7 @@
 //! Sources apply in command-line order over the defaults, as rclcpp applies them, so a
 //! later `-p` overrides an earlier `--params-file` and vice versa.
 //!
-//! This file uses only serde_yaml, serde_json and `crate::viz::RerunSink` (model/src/viz.rs),
+//! This file uses only serde_yaml, serde_json and `crate::viz::RerunSink` (model/viz/src/lib.rs),
 //! so that the `params` fuzz target (fuzz/src/lib.rs) compiles it without burn or DDS.
 
 use std::collections::BTreeMap;
@@ -654,7 +654,7 @@ pub enum OutputSize {
 /// Which implementation runs the network's streaming step (`inference` parameter).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Inference {
-    /// `scenefilter_model::net::FastSceneFilter`: plain-Rust CPU kernels.
+    /// `scenefilter_net::FastSceneFilter`: plain-Rust CPU kernels.
     Fast,
     /// burn's `SceneFilter::step` on the compiled backend.
     Burn,

@@ -18,14 +18,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
-use scenefilter_model::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
-use scenefilter_model::data::{resize, DepthMap, FlowField};
-use scenefilter_model::error::ModelError;
-use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State};
-use scenefilter_model::pose::isometry_from_motion;
+use scenefilter_data::pose::isometry_from_motion;
+use scenefilter_data::{resize, DepthMap, FlowField};
 use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
+use scenefilter_net::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
+use scenefilter_net::error::ModelError;
+use scenefilter_net::{FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State};
 
 use crate::params::{Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource};
 
@@ -233,20 +233,20 @@ pub enum ModelSetupError {
 
 /// Builds the network the parameters name, on the default device.
 pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), ModelSetupError> {
-    let compiled = scenefilter_model::backend::backend_name();
+    let compiled = scenefilter_net::backend::backend_name();
     if p.backend != "default" && p.backend != compiled {
         return Err(ModelSetupError::Backend {
             requested: p.backend.clone(),
             compiled,
         });
     }
-    let device = scenefilter_model::backend::default_device();
+    let device = scenefilter_net::backend::default_device();
     let (model, config) = match &p.weights {
         WeightsSource::Random(which) => {
             let config = if which == "seed" {
                 SceneFilterConfig::seed()
             } else {
-                SceneFilterConfig::tiny(scenefilter_model::data::palette::NUM_CLASSES)
+                SceneFilterConfig::tiny(scenefilter_data::palette::NUM_CLASSES)
             };
             let model = config.init(&device).map_err(ModelSetupError::Init)?;
             (model, config)
@@ -255,7 +255,7 @@ pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), Mo
             if !path.exists() {
                 return Err(ModelSetupError::WeightsMissing(path.clone()));
             }
-            scenefilter_model::weights::load(path, &device).map_err(|source| {
+            scenefilter_net::weights::load(path, &device).map_err(|source| {
                 ModelSetupError::Load {
                     path: path.clone(),
                     source,
@@ -342,7 +342,7 @@ impl Engine {
             },
             Inference::Burn => Engine::Burn {
                 model: Box::new(model),
-                device: scenefilter_model::backend::default_device(),
+                device: scenefilter_net::backend::default_device(),
                 state: Box::new(State::new()),
             },
         }

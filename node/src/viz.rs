@@ -1,4 +1,4 @@
-//! Rerun visualisation of the node's stream: [`scenefilter_model::viz`] (the one
+//! Rerun visualisation of the node's stream: [`scenefilter_viz`] (the one
 //! implementation, shared with `evaluate` and `bag_replay`), re-exported, and the
 //! conversions from the pipeline's output and ROS messages to its [`FrameLog`].
 //!
@@ -7,7 +7,7 @@
 //! once. Built without the `rerun` cargo feature, [`Visualizer::start`] refuses every sink
 //! but `off` with an error that says how to enable it.
 
-pub use scenefilter_model::viz::*;
+pub use scenefilter_viz::*;
 
 use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 

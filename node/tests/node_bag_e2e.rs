@@ -18,7 +18,7 @@ use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use scenefilter_model::data::synth::{generate_sequence, SynthConfig};
+use scenefilter_data::synth::{generate_sequence, SynthConfig};
 use scenefilter_msgs::bag::{BagWriter, QosProfile as BagQos, WriterOptions};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::image::{self, FlowImage, LumaA};
@@ -88,7 +88,7 @@ fn write_bag(dir: &Path) -> Plan {
             - seq.frames[0].camera_to_world.translation.vector)
             .norm(),
     };
-    let flow_msg = |ms: i64, f: &scenefilter_model::data::FlowField| {
+    let flow_msg = |ms: i64, f: &scenefilter_data::FlowField| {
         let n = f.width * f.height;
         let buf = FlowImage::from_fn(f.width as u32, f.height as u32, |x, y| {
             let i = y as usize * f.width + x as usize;
@@ -416,7 +416,7 @@ fn check(r: &Outputs, sent: &[Time], plan: &Plan) {
         }
     }
     // Depth in metres within the network's range; class ids within the 22 CARLA classes.
-    use scenefilter_model::net::depth_decoder::{MAX_DEPTH_M, MIN_DEPTH_M};
+    use scenefilter_net::depth_decoder::{MAX_DEPTH_M, MIN_DEPTH_M};
     for img in &r.images["/scenefilter/depth"] {
         let d = image::to_float1(img).unwrap();
         assert!(d

@@ -22,8 +22,6 @@ use anyhow::{bail, Context as _};
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
 use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
-use scenefilter_model::backend::{default_device, tensor_from_vec};
-use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilter, State};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::image::{self, FlowImage, RgbImage};
@@ -31,6 +29,8 @@ use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::RosMessage;
+use scenefilter_net::backend::{default_device, tensor_from_vec};
+use scenefilter_net::{FastSceneFilter, FastState, SceneFilter, State};
 use scenefilter_node::diagnostics::{percentile, value};
 use scenefilter_node::params::{CommandLine, Inference};
 use scenefilter_node::pipeline::load_model;
@@ -190,7 +190,7 @@ fn main() -> anyhow::Result<()> {
         a.height,
         a.weights.as_deref().unwrap_or(&a.config),
         a.inference,
-        scenefilter_model::backend::backend_name(),
+        scenefilter_net::backend::backend_name(),
         rayon::current_num_threads()
     );
 

@@ -23,7 +23,7 @@
 //! (nav_msgs/Odometry, `odom` -> `camera_link`, REP-103, frame 0 of each sequence at the
 //! identity), `/tf` (the same transform) and `/tf_static` (`camera_link` ->
 //! `camera_optical_frame`). Poses come from the dataset module's one CARLA-to-REP-103
-//! conversion (`scenefilter_model::data::carla::odom_poses`).
+//! conversion (`scenefilter_data::carla::odom_poses`).
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -32,7 +32,7 @@ use std::time::Instant;
 use anyhow::{bail, Context as _};
 use clap::Parser;
 use nalgebra::{Isometry3, UnitQuaternion};
-use scenefilter_model::data::carla::{self, ExtrinsicsConvention, FrameData, Intrinsics};
+use scenefilter_data::carla::{self, ExtrinsicsConvention, FrameData, Intrinsics};
 use scenefilter_msgs::bag::{BagWriter, Compression, QosProfile, TopicId, WriterOptions};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::geometry_msgs::{

@@ -25,7 +25,7 @@ fn run() -> anyhow::Result<()> {
     if cl.help {
         print!(
             "{}",
-            CommandLine::help_text(scenefilter_model::backend::backend_name())
+            CommandLine::help_text(scenefilter_net::backend::backend_name())
         );
         return Ok(());
     }
