@@ -1,0 +1,84 @@
+//! Pictures of a sequence for a human: the flow colour wheel and a contact sheet.
+
+use image::{Rgb, RgbImage};
+
+use super::frame::to_u8;
+use crate::carla::{self, DEPTH_FAR_PLANE_M};
+
+/// Colour of a flow vector on the usual colour wheel (hue = direction, saturation =
+/// magnitude relative to `max_mag`).
+pub fn flow_color(u: f32, v: f32, max_mag: f32) -> [u8; 3] {
+    let mag = (u * u + v * v).sqrt() / max_mag.max(1e-6);
+    let hue = (v.atan2(u) / std::f32::consts::TAU + 1.0).rem_euclid(1.0) * 6.0;
+    let s = mag.min(1.0);
+    let c = s;
+    let x = c * (1.0 - ((hue % 2.0) - 1.0).abs());
+    let (r, g, b) = match hue as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = 1.0 - s;
+    [r + m, g + m, b + m].map(to_u8)
+}
+
+/// A contact sheet of a sequence read by [`carla::read_sequence`]: one row per frame
+/// (at most `max_frames`), columns RGB | segmentation (CARLA palette) | depth (log scale,
+/// near bright) | flow (colour wheel), each tile `tile_width` wide.
+pub fn contact_sheet(seq: &carla::Sequence, max_frames: usize, tile_width: usize) -> RgbImage {
+    let (h, w) = seq.size();
+    let tw = tile_width.max(8);
+    let th = (h * tw / w).max(1);
+    let rows = seq.frames.len().min(max_frames.max(1));
+    let gap = 2;
+    let mut sheet = RgbImage::from_pixel(
+        (4 * tw + 3 * gap) as u32,
+        (rows * th + (rows.saturating_sub(1)) * gap) as u32,
+        Rgb([255, 255, 255]),
+    );
+    // Colour scale: the 98th percentile of flow magnitudes, so a few huge vectors near the
+    // camera do not wash out the rest.
+    let mut mags: Vec<f32> = seq
+        .frames
+        .iter()
+        .flat_map(|f| {
+            let n = f.flow.width * f.flow.height;
+            (0..n)
+                .step_by(7)
+                .map(move |i| f.flow.data[i].hypot(f.flow.data[n + i]))
+        })
+        .collect();
+    mags.sort_by(f32::total_cmp);
+    let max_flow = mags
+        .get(mags.len() * 98 / 100)
+        .copied()
+        .unwrap_or(1.0)
+        .max(1.0);
+    for (r, f) in seq.frames.iter().take(rows).enumerate() {
+        for y in 0..th {
+            for x in 0..tw {
+                let (sx, sy) = (x * w / tw, y * h / th);
+                let i = sy * w + sx;
+                let d = f.depth.data[i].max(0.1);
+                let dv = 1.0 - (d.ln() - 0.1f32.ln()) / (DEPTH_FAR_PLANE_M.ln() - 0.1f32.ln());
+                let tiles = [
+                    f.rgb.get_pixel(sx as u32, sy as u32).0,
+                    crate::palette::class_color(f.class_ids.as_raw()[i]),
+                    [to_u8(dv); 3],
+                    flow_color(f.flow.u(sy, sx), f.flow.v(sy, sx), max_flow),
+                ];
+                for (c, px) in tiles.iter().enumerate() {
+                    sheet.put_pixel(
+                        (c * (tw + gap) + x) as u32,
+                        (r * (th + gap) + y) as u32,
+                        Rgb(*px),
+                    );
+                }
+            }
+        }
+    }
+    sheet
+}
