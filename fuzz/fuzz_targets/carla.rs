@@ -1,4 +1,4 @@
-//! The CARLA dataset files (model/src/data): the pickle VM behind `meta.pkl`, `meta.pkl`
+//! The CARLA dataset files (scenefilter-data): the pickle VM behind `meta.pkl`, `meta.pkl`
 //! interpretation, `.npy` and `.flo` optical flow, PNG-encoded depth and segmentation.
 //!
 //! Byte 0 modulo 6: 0 any pickle (`pickle::from_bytes`, then the writer and reader again
@@ -10,7 +10,7 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
-use scenefilter_fuzz::data::{carla, flo, npy, pickle};
+use scenefilter_data::{carla, flo, npy, pickle};
 use scenefilter_fuzz::scratch_file;
 
 fn pickle_any(bytes: &[u8]) {

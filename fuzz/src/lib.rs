@@ -1,21 +1,12 @@
-//! Helpers shared by the fuzz targets, and the CARLA dataset decoders.
+//! Helpers shared by the fuzz targets, and the node's parameters.
 
-/// scenefilter-model's `data` module (model/src/data/), compiled here from the same source
-/// files: it uses nothing else of the model crate, and building all of it (burn) with
-/// AddressSanitizer took over an hour on the shared 2 cores.
-#[path = "../../model/src/data/mod.rs"]
-#[allow(dead_code, unused_imports, clippy::all)]
-pub mod data;
-
-/// scenefilter-node's parameters (node/src/params.rs) and the Rerun sink they name
-/// (model/src/viz.rs, here without the `rerun` feature), compiled from their source files
-/// for the same reason: scenefilter-node pulls burn and ros2-client.
+/// scenefilter-node's parameters (node/src/params.rs), compiled from their source file:
+/// scenefilter-node pulls burn and ros2-client. The file names the Rerun sink as
+/// `crate::viz::RerunSink`, here scenefilter-viz without its `rerun` feature.
 #[path = "../../node/src/params.rs"]
 #[allow(dead_code, unused_imports, clippy::all)]
 pub mod params;
-#[path = "../../model/src/viz.rs"]
-#[allow(dead_code, unused_imports, unexpected_cfgs, clippy::all)]
-pub mod viz;
+use scenefilter_viz as viz;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
