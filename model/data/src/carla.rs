@@ -732,7 +732,8 @@ pub struct ClipConfig {
     /// Frames per clip (6).
     pub frames: usize,
     /// Frames between the starts of consecutive clips of one sequence. With the default
-    /// (20) a 20-frame sequence gives one clip, its first 6 frames, as the seed used.
+    /// (20) a 20-frame sequence gives one clip, its first 6 frames, as the PyTorch
+    /// original (see `model/NETWORK.md`) trained on.
     pub stride: usize,
     /// Output size (256 x 512).
     pub height: usize,

@@ -1,6 +1,7 @@
 //! Resizing of planar images to the model's input size: bilinear for colour and flow
-//! (pixel centres aligned as PyTorch's `align_corners=False`, no antialiasing, as the seed's
-//! `F.interpolate` did), nearest for class ids, and a depth-aware filter for depth.
+//! (pixel centres aligned as PyTorch's `align_corners=False`, no antialiasing, as the PyTorch
+//! original's `F.interpolate` does, see `model/NETWORK.md`), nearest for class ids, and a
+//! depth-aware filter for depth.
 
 use crate::{DepthMap, FlowField};
 

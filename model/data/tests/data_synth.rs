@@ -266,8 +266,8 @@ fn twenty_frame_sequences_turn_and_vary_in_look() {
     }
     let stats = synth::RotationStats::of_trajectories(&trajectories, cfg.fps);
     println!("{stats:?}, times {times:?}, manoeuvres {manoeuvres:?}");
-    // Predicting no rotation must be a poor predictor: the seed generator's 20-frame
-    // sequences had an RMS of 0.003 degrees per step.
+    // Predicting no rotation must be a poor predictor: a generator whose 20-frame
+    // sequences barely turn gives an RMS of about 0.003 degrees per step.
     assert!(stats.rms_deg > 0.5, "{stats:?}");
     assert!(stats.turning_share > 0.4, "{stats:?}");
     assert!(

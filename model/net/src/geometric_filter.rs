@@ -1,7 +1,7 @@
 //! The geometric filter: a ConvLSTM cell. One 3x3 convolution over concat(input, h) gives the
 //! four gates (i, f, g, o) at once; h and c start at zero for each sequence.
 //!
-//! burn-nn 0.22 has no ConvLSTM, so the cell is written here, in the PyTorch layout of the seed:
+//! burn-nn 0.22 has no ConvLSTM, so the cell is written here, in the PyTorch original's layout:
 //! gate channels are ordered i, f, g, o.
 
 use burn::nn::conv::{Conv2d, Conv2dConfig};

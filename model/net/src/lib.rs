@@ -3,7 +3,9 @@
 //! [`SceneFilter`](scene_filter::SceneFilter); beside it the losses ([`loss`]), weight files
 //! ([`weights`]), the backend chosen by cargo feature ([`backend`]), a plain-Rust CPU
 //! inference path ([`fast`] on [`kernels`]) and its training twin ([`fast_train`]).
-//! `model/NETWORK.md` describes the architecture and the measurements.
+//! `model/NETWORK.md` describes the architecture and the measurements. The network reproduces
+//! a PyTorch network for CARLA clips (its layer-for-layer twin is `model/benches/pytorch_step.py`);
+//! "the PyTorch original" in comments is that network and its training.
 
 pub mod backend;
 pub mod error;

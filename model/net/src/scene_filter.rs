@@ -12,9 +12,9 @@
 //! (translation in m, then axis-angle in rad) of frame t relative to frame t-1; the first frame
 //! of a stream gets identity (all zeros) by construction.
 //!
-//! In pretrain mode (the seed's first regime) both recurrent filters are bypassed: the ConvLSTM
-//! is the identity and the ego-motion LSTM starts from the zero state at every frame, so no
-//! memory crosses frames.
+//! In pretrain mode (the first of the three training regimes) both recurrent filters are
+//! bypassed: the ConvLSTM is the identity and the ego-motion LSTM starts from the zero state
+//! at every frame, so no memory crosses frames.
 
 use burn::prelude::*;
 use burn::tensor::Int;
@@ -31,7 +31,7 @@ use crate::seg_decoder::{SegDecoder, SegDecoderConfig};
 use crate::state::State;
 use crate::upsample::UpsampleMode;
 
-/// Configuration of the whole network; defaults are the seed's sizes (256x512 input,
+/// Configuration of the whole network; defaults are the PyTorch original's sizes (256x512 input,
 /// 64-channel features at 64x128, 22 classes).
 #[derive(Config, Debug)]
 pub struct SceneFilterConfig {
@@ -65,7 +65,7 @@ pub struct SceneFilterConfig {
 }
 
 impl SceneFilterConfig {
-    /// The seed's network (the defaults).
+    /// The PyTorch original's sizes (the defaults; the `seed` model preset).
     pub fn seed() -> Self {
         Self::new()
     }
@@ -76,14 +76,14 @@ impl SceneFilterConfig {
         Self::scaled(num_classes, 8, [8, 16, 16], 2, 32, 32)
     }
 
-    /// The seed's structure with a quarter to a half of its widths (the shipped weights):
+    /// The original's structure with a quarter to a half of its widths (the shipped weights):
     /// encoder 16/32, ConvLSTM 32, decoders 16/16, motion encoder 32, camera encoder
     /// 32/64/64 pooled to 4x4, LSTM 128, camera decoder 64.
     pub fn small(num_classes: usize) -> Self {
         Self::scaled(num_classes, 16, [32, 64, 64], 4, 128, 64)
     }
 
-    /// The seed's structure at base width `b`: encoder `b`/`2b`, ConvLSTM, motion encoder
+    /// The original's structure at base width `b`: encoder `b`/`2b`, ConvLSTM, motion encoder
     /// and features `2b`, decoders `b`/`b`, camera encoder `camera` pooled to `pooled` x
     /// `pooled`, an LSTM of `lstm` and a camera decoder hidden layer of `decoder_hidden`.
     fn scaled(

@@ -13,7 +13,7 @@ use scenefilter_data::palette::NUM_CLASSES;
 use scenefilter_net::loss::LossConfig;
 use scenefilter_net::SceneFilterConfig;
 
-/// The seed's three training regimes.
+/// The three training regimes of the PyTorch original.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Regime {
@@ -44,7 +44,7 @@ impl Regime {
 /// Network sizes to start from (`--model`); the full network config is saved in the run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ModelPreset {
-    /// The seed's sizes (3.06 M parameters, made for 256x512).
+    /// The PyTorch original's sizes (3.06 M parameters, made for 256x512).
     Seed,
     /// Reduced widths for small inputs on CPUs (the shipped default model).
     Small,
@@ -77,7 +77,7 @@ fn default_lr() -> f64 {
     3e-4
 }
 fn default_epsilon() -> f64 {
-    // PyTorch's Adam default, which the seed used (burn's own default is 1e-5).
+    // PyTorch's Adam default, which the PyTorch original used (burn's own default is 1e-5).
     1e-8
 }
 fn default_frames() -> usize {
@@ -112,7 +112,7 @@ fn default_loss() -> LossConfig {
 /// with `--config` has this form (missing fields take their defaults).
 #[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct TrainConfig {
-    /// Which of the seed's regimes.
+    /// Which of the three regimes.
     pub regime: Regime,
     /// Dataset root (`TownXX/seq_NNNN` below it).
     pub data: PathBuf,

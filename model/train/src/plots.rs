@@ -150,7 +150,7 @@ pub fn line_chart(
 }
 
 /// The figures of a run drawn from its metrics rows, as `(file name, title, y label,
-/// columns)`: the seed's segmentation, depth, pose and total loss curves, train against
+/// columns)`: the segmentation, depth, pose and total loss curves, train against
 /// validation, and mAcc/mIoU, plus depth and trajectory errors.
 const FIGURES: [(&str, &str, &str, &[&str]); 7] = [
     (

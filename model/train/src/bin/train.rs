@@ -1,4 +1,5 @@
-//! `train`: trains SceneFilter in one of the seed's regimes, or resumes a run.
+//! `train`: trains SceneFilter in one of its three regimes (pretrain, finetune,
+//! e2e), or resumes a run.
 //!
 //! ```text
 //! train pretrain --data ROOT --out RUN [--config FILE.json] [--corrupted] [--epochs N] ...
