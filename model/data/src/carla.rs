@@ -393,6 +393,22 @@ pub fn read_meta(path: &Path, width: usize, height: usize) -> Result<CameraMeta,
     parse_meta(&bytes, path, width, height)
 }
 
+/// Path of a frame's flow validity mask, `flow_valid_NNN.png` (255 where the flow is valid, 0
+/// where its source point was occluded or out of view in the previous frame).
+pub fn flow_valid_path(dir: &Path, frame: usize) -> PathBuf {
+    dir.join(format!("flow_valid_{frame:03}.png"))
+}
+
+/// Reads a `flow_valid_NNN.png` mask if the sequence has one (generated sequences do; the
+/// recorded dataset does not).
+pub fn read_flow_valid(dir: &Path, frame: usize) -> Result<Option<GrayImage>, DataError> {
+    let p = flow_valid_path(dir, frame);
+    if !p.is_file() {
+        return Ok(None);
+    }
+    Ok(Some(decode_png(&p)?.into_luma8()))
+}
+
 fn decode_png(path: &Path) -> Result<image::DynamicImage, DataError> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
     image::load_from_memory(&bytes).map_err(|source| DataError::Image {

@@ -50,6 +50,8 @@ mod write;
 #[cfg(test)]
 mod tests;
 
+/// The reader of the masks the generator writes (re-exported from [`crate::carla`]).
+pub use crate::carla::{flow_valid_path, read_flow_valid};
 pub use config::{SynthConfig, SynthFrame, SynthSequence};
 pub use generate::generate_sequence;
 pub use pictures::{contact_sheet, flow_color};
@@ -57,4 +59,4 @@ pub use route::Manoeuvre;
 pub use stats::RotationStats;
 pub use style::{sequence_style, town_style, TownStyle};
 pub use towns::TimeOfDay;
-pub use write::{flow_valid_path, generate_dataset, read_flow_valid, write_sequence};
+pub use write::{generate_dataset, write_sequence};

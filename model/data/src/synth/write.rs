@@ -1,9 +1,7 @@
-//! Sequences written in the dataset layout (PNG images, `.npy` flow, a real `meta.pkl`) and
-//! the flow validity masks read back; whole datasets generated in parallel.
+//! Sequences written in the dataset layout (PNG images, `.npy` flow, a real `meta.pkl`, the
+//! flow validity masks); whole datasets generated in parallel.
 
 use std::path::{Path, PathBuf};
-
-use image::GrayImage;
 
 use super::config::{SynthConfig, SynthSequence};
 use super::generate::generate_sequence;
@@ -42,22 +40,6 @@ pub(super) fn write_png_gray(path: &Path, w: u32, h: u32, data: &[u8]) -> Result
         .map_err(|e| png_error(path, e))
 }
 
-/// Path of a generated frame's flow validity mask.
-pub fn flow_valid_path(dir: &Path, frame: usize) -> PathBuf {
-    dir.join(format!("flow_valid_{frame:03}.png"))
-}
-
-/// Reads a `flow_valid_NNN.png` mask if the sequence has one (generated sequences do).
-pub fn read_flow_valid(dir: &Path, frame: usize) -> Result<Option<GrayImage>, DataError> {
-    let p = flow_valid_path(dir, frame);
-    if !p.is_file() {
-        return Ok(None);
-    }
-    let bytes = std::fs::read(&p).map_err(|e| DataError::io(&p, e))?;
-    let img = image::load_from_memory(&bytes).map_err(|e| png_error(&p, e))?;
-    Ok(Some(img.into_luma8()))
-}
-
 /// Writes a sequence in the dataset layout under `root`; returns its directory.
 pub fn write_sequence(
     seq: &SynthSequence,
@@ -87,7 +69,7 @@ pub fn write_sequence(
         npy::write_flow_npy(&carla::flow_npy_path(&dir, t), &f.flow, cfg.flow_dtype)?;
         if cfg.write_flow_valid {
             let mask: Vec<u8> = f.flow_valid.iter().map(|&v| v * 255).collect();
-            write_png_gray(&flow_valid_path(&dir, t), w, h, &mask)?;
+            write_png_gray(&carla::flow_valid_path(&dir, t), w, h, &mask)?;
         }
     }
     let k = seq.intrinsics;

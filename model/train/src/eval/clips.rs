@@ -9,11 +9,11 @@ use burn::prelude::*;
 use super::accumulator::MetricsAccumulator;
 use crate::batch::{make_batch, predictions};
 use crate::error::Result;
+use scenefilter_data::carla::read_flow_valid;
 use scenefilter_data::carla::{Clip, ClipDataset};
 use scenefilter_data::corrupt::{corrupt_clip, CorruptionConfig};
 use scenefilter_data::loader::{ClipLoader, ClipTransform, LoaderConfig};
 use scenefilter_data::resize;
-use scenefilter_data::synth::read_flow_valid;
 use scenefilter_net::loss::LossConfig;
 use scenefilter_net::SceneFilter;
 
