@@ -13,7 +13,7 @@
 //! - [`trainer`]: the training loop;
 //! - [`eval`]: metrics accumulated over clips, the baselines, the evaluation driver, its
 //!   pictures and its Rerun log;
-//! - [`error`]: [`TrainError`].
+//! - [`error`]: the [`TrainError`] of all of them.
 
 pub mod batch;
 pub mod checkpoint;
