@@ -35,7 +35,7 @@ fn bin_dir() -> PathBuf {
         .to_owned()
 }
 
-/// `synth` is the model crate's binary: built by a workspace build, as CI's.
+/// `synth` is scenefilter-train's binary: built by a workspace build, as CI's.
 fn synth() -> PathBuf {
     let p = bin_dir().join("synth");
     assert!(
