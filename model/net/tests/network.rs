@@ -1,4 +1,4 @@
-//! Whole-network tests of scenefilter-model: streaming step equals the sequence forward,
+//! Whole-network tests of scenefilter-net: streaming step equals the sequence forward,
 //! save/load is bit-identical and refuses other configs, every parameter gets a gradient from
 //! the total loss, and a tiny model overfits one generated clip.
 
