@@ -34,7 +34,7 @@ pub enum CdrError {
 }
 
 /// Serialises a message as little-endian CDR with its encapsulation header.
-pub fn to_cdr<T: crate::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
+pub fn to_cdr<T: crate::ros_message::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
     encode_named(msg, &T::type_name())
 }
 
@@ -42,7 +42,7 @@ pub fn to_cdr<T: crate::RosMessage>(msg: &T) -> Result<Vec<u8>, CdrError> {
 ///
 /// Up to three bytes after the body are accepted: writers may pad a sample to a multiple
 /// of four (the options field then says how many), anything longer is an error.
-pub fn from_cdr<T: crate::RosMessage>(bytes: &[u8]) -> Result<T, CdrError> {
+pub fn from_cdr<T: crate::ros_message::RosMessage>(bytes: &[u8]) -> Result<T, CdrError> {
     decode_named(bytes, &T::type_name())
 }
 

@@ -46,7 +46,7 @@ fn append_dependencies(def: &Definition, seen: &mut Vec<&'static str>, out: &mut
 /// the message types its fields use directly.
 macro_rules! ros_message {
     ($ty:ty, $pkg:literal, $name:literal, $text:expr, [$($dep:ty),* $(,)?]) => {
-        impl $crate::RosMessage for $ty {
+        impl $crate::ros_message::RosMessage for $ty {
             const PACKAGE: &'static str = $pkg;
             const NAME: &'static str = $name;
             fn definition() -> String {

@@ -4,14 +4,15 @@
 
 use serde_json::Value;
 
-use crate::{CdrError, RosMessage};
+use crate::cdr::CdrError;
+use crate::ros_message::RosMessage;
 
 macro_rules! dispatch {
     ($name:expr, $bytes:expr, [$($ty:ty),* $(,)?]) => {{
         let name: &str = $name;
         $(
             if name == <$ty as RosMessage>::type_name() {
-                let msg: $ty = crate::from_cdr::<$ty>($bytes)?;
+                let msg: $ty = crate::cdr::from_cdr::<$ty>($bytes)?;
                 return Ok(Some(serde_json::to_value(&msg).unwrap_or(Value::Null)));
             }
         )*
@@ -90,7 +91,7 @@ mod tests {
             data: (0..40).collect(),
             ..Default::default()
         };
-        let cdr = crate::to_cdr(&img).unwrap();
+        let cdr = crate::cdr::to_cdr(&img).unwrap();
         let mut v = decode_value("sensor_msgs/Image", &cdr).unwrap().unwrap();
         assert_eq!(v["width"], 40);
         assert_eq!(v["data"].as_array().unwrap().len(), 40);

@@ -21,9 +21,9 @@ use std::sync::Arc;
 use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use super::error::BagError;
+use super::message::{BagMessage, TopicInfo, TopicTable};
 use super::qos::parse_qos_text;
-use super::reader::{BagMessage, TopicInfo, TopicTable};
-use super::BagError;
 
 /// Checks that the records of an uncompressed chunk (opcode, u64 length, body) each fit in
 /// what is left of it. `mcap` 0.26 frames chunk records without a length limit, and a

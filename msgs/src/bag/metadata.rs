@@ -6,8 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::error::BagError;
 use super::qos::{self, QosProfile};
-use super::BagError;
 
 /// The newest metadata version, the one Jazzy writes.
 pub const METADATA_VERSION: u32 = 9;

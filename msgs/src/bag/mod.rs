@@ -15,6 +15,7 @@
 pub mod decode;
 mod error;
 mod mcap_file;
+mod message;
 pub mod metadata;
 pub mod qos;
 mod reader;
@@ -22,7 +23,8 @@ mod sqlite_file;
 mod writer;
 
 pub use error::BagError;
+pub use message::{BagMessage, TopicInfo};
 pub use metadata::{BagMetadata, FileInfo, TopicMetadata, TopicWithCount};
 pub use qos::QosProfile;
-pub use reader::{Bag, BagMessage, BagMessages, OnError, ReadOptions, StorageKind, TopicInfo};
+pub use reader::{Bag, BagMessages, OnError, ReadOptions, StorageKind};
 pub use writer::{BagWriter, Compression, TopicId, WriterOptions};

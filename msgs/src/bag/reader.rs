@@ -5,13 +5,14 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::File;
 use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
+use super::error::BagError;
 use super::mcap_file::{read_up_to, McapFileReader, MCAP_MAGIC};
+use super::message::{BagMessage, TopicInfo, TopicTable};
 use super::metadata::BagMetadata;
-use super::qos::{parse_qos_text, QosProfile};
+use super::qos::parse_qos_text;
 use super::sqlite_file::{self, SqliteFileReader, SQLITE_MAGIC};
-use super::BagError;
 
 /// The storage plugin a bag's files use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,97 +28,6 @@ impl StorageKind {
             StorageKind::Mcap => "mcap",
             StorageKind::Sqlite3 => "sqlite3",
         }
-    }
-}
-
-/// A topic of the bag.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TopicInfo {
-    /// Topic name, e.g. `/camera/image_raw`.
-    pub name: String,
-    /// ROS type name, e.g. `sensor_msgs/msg/Image`.
-    pub type_name: String,
-    /// `cdr` for every bag ROS 2 writes.
-    pub serialization_format: String,
-    /// The QoS profiles the recorded publishers offered (may be empty).
-    pub offered_qos_profiles: Vec<QosProfile>,
-    /// `RIHS01_...` where the bag has it, else empty.
-    pub type_description_hash: String,
-    /// Messages on this topic according to the bag's metadata or summary.
-    pub message_count: u64,
-    /// The message definition text stored with the bag (MCAP schema), if any.
-    pub definition: Option<String>,
-}
-
-/// One recorded message.
-#[derive(Debug, Clone)]
-pub struct BagMessage {
-    pub topic: Arc<TopicInfo>,
-    /// The receive stamp rosbag2 records (`timestamp` / MCAP log time), ns since the epoch.
-    pub log_time_ns: u64,
-    /// The publish time where MCAP has one (else equal to the log time).
-    pub publish_time_ns: u64,
-    /// The serialised message: CDR with its 4-byte encapsulation header.
-    pub data: Vec<u8>,
-}
-
-impl BagMessage {
-    /// Decodes the message as `T` (which must be the topic's type).
-    pub fn decode<T: crate::RosMessage>(&self) -> Result<T, BagError> {
-        if self.topic.type_name != T::type_name() {
-            return Err(BagError::Topic {
-                path: PathBuf::new(),
-                topic: self.topic.name.clone(),
-                message: format!("has type {}, not {}", self.topic.type_name, T::type_name()),
-            });
-        }
-        crate::from_cdr::<T>(&self.data).map_err(|e| BagError::Topic {
-            path: PathBuf::new(),
-            topic: self.topic.name.clone(),
-            message: format!("message at log time {}: {e}", self.log_time_ns),
-        })
-    }
-}
-
-/// The topics known while reading, shared by the bag's files: a topic seen in a file
-/// but absent from metadata.yaml is added rather than dropped.
-#[derive(Clone, Default)]
-pub(crate) struct TopicTable(Arc<Mutex<HashMap<String, Arc<TopicInfo>>>>);
-
-impl TopicTable {
-    fn from_topics(topics: &[Arc<TopicInfo>]) -> Self {
-        let map = topics.iter().map(|t| (t.name.clone(), t.clone())).collect();
-        TopicTable(Arc::new(Mutex::new(map)))
-    }
-
-    pub(crate) fn type_of(&self, name: &str) -> Option<String> {
-        let map = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        map.get(name).map(|t| t.type_name.clone())
-    }
-
-    pub(crate) fn resolve(
-        &self,
-        name: &str,
-        type_name: &str,
-        serialization_format: &str,
-        qos: Vec<QosProfile>,
-        definition: Option<String>,
-    ) -> Arc<TopicInfo> {
-        let mut map = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(existing) = map.get(name) {
-            return existing.clone();
-        }
-        let info = Arc::new(TopicInfo {
-            name: name.to_owned(),
-            type_name: type_name.to_owned(),
-            serialization_format: serialization_format.to_owned(),
-            offered_qos_profiles: qos,
-            type_description_hash: String::new(),
-            message_count: 0,
-            definition,
-        });
-        map.insert(name.to_owned(), info.clone());
-        info
     }
 }
 
@@ -329,11 +239,11 @@ impl Bag {
                                 Err(e) => warnings.push(e.to_string()),
                             }
                         }
-                        let map = table.0.lock().unwrap_or_else(|p| p.into_inner());
-                        for (name, info) in map.iter() {
+                        for info in table.all() {
+                            let name = &info.name;
                             let entry = topics.entry(name.clone()).or_insert_with(|| TopicInfo {
                                 message_count: 0,
-                                ..(**info).clone()
+                                ..(*info).clone()
                             });
                             entry.message_count += counts.get(name).copied().unwrap_or(0);
                         }

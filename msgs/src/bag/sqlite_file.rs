@@ -10,9 +10,9 @@ use std::sync::Arc;
 
 use rusqlite::{Connection, OpenFlags};
 
+use super::error::BagError;
+use super::message::{BagMessage, TopicInfo, TopicTable};
 use super::qos::parse_qos_text;
-use super::reader::{BagMessage, TopicInfo, TopicTable};
-use super::BagError;
 
 /// The first 16 bytes of every sqlite3 database.
 pub(crate) const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";

@@ -13,12 +13,12 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use super::error::BagError;
 use super::metadata::{
     BagMetadata, FileInfo, Nanoseconds, SinceEpoch, TopicMetadata, TopicWithCount, METADATA_VERSION,
 };
 use super::qos::{qos_to_text, QosProfile};
-use super::BagError;
-use crate::RosMessage;
+use crate::ros_message::RosMessage;
 
 /// Chunk compression.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -225,7 +225,7 @@ impl BagWriter {
         log_time_ns: u64,
         msg: &M,
     ) -> Result<(), BagError> {
-        let cdr = crate::to_cdr(msg).map_err(|e| BagError::Write {
+        let cdr = crate::cdr::to_cdr(msg).map_err(|e| BagError::Write {
             path: self.file_path(),
             message: e.to_string(),
         })?;
