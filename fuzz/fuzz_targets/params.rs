@@ -1,4 +1,4 @@
-//! Node parameters (node/src/params.rs): the ROS 2 YAML parameter file and the command
+//! Node parameters (node/src/params/): the ROS 2 YAML parameter file and the command
 //! line with `--ros-args`.
 //!
 //! Byte 0 even: the rest is a YAML parameter file applied for node `/scenefilter`. Byte 0

@@ -7,15 +7,18 @@
 #[allow(dead_code, unused_imports, clippy::all)]
 pub mod data;
 
-/// scenefilter-node's parameters (node/src/params.rs) and the Rerun sink they name
-/// (model/src/viz.rs, here without the `rerun` feature), compiled from their source files
-/// for the same reason: scenefilter-node pulls burn and ros2-client.
-#[path = "../../node/src/params.rs"]
+/// scenefilter-node's parameters (the folder node/src/params/), compiled from their source
+/// files for the same reason: scenefilter-node pulls burn and ros2-client. They name one
+/// type outside the folder, `scenefilter_model::viz::RerunSink`: model/src/viz.rs is
+/// compiled here as `viz` (without the `rerun` feature) and this crate answers to the
+/// name `scenefilter_model`, so that path reaches it.
+#[path = "../../node/src/params/mod.rs"]
 #[allow(dead_code, unused_imports, clippy::all)]
 pub mod params;
 #[path = "../../model/src/viz.rs"]
 #[allow(dead_code, unused_imports, unexpected_cfgs, clippy::all)]
 pub mod viz;
+extern crate self as scenefilter_model;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
