@@ -61,6 +61,7 @@ pub fn sync_config(rt: &RuntimeParams) -> SyncConfig {
         slop: Duration::from_secs_f64(rt.sync_slop),
         timeout: Duration::from_secs_f64(rt.flow_timeout),
         missing_flow: rt.missing_flow,
+        reorder_window: Duration::from_secs_f64(rt.reorder_window),
     }
 }
 

@@ -581,9 +581,6 @@ impl Pipeline {
                 // A looping bag replays the same world: start the trajectory afresh.
                 self.pose = Isometry3::identity();
             }
-            self.reset_requested.store(false, Ordering::Release);
-            PipelineCounters::bump(&mut self.counters.resets, cause.as_str());
-            tracing::info!("state reset before stamp {stamp_ns} ns: {}", cause.as_str());
         }
         if self.last_stamp_ns.is_none() {
             dt = 0.0;
@@ -601,6 +598,13 @@ impl Pipeline {
             .step(frame_values, flow_field.data, (mh, mw), wants)
             .map_err(Reject::Model)?;
         let step_time = step_started.elapsed();
+        // Counted once the step is done: a frame whose step fails leaves the stamp where
+        // it was, so the next frame makes the same reset, and it is counted there.
+        if let Some(cause) = reset {
+            self.reset_requested.store(false, Ordering::Release);
+            PipelineCounters::bump(&mut self.counters.resets, cause.as_str());
+            tracing::info!("state reset before stamp {stamp_ns} ns: {}", cause.as_str());
+        }
 
         let post_started = Instant::now();
         let motion: [f32; 6] = match pose_values.get(..6) {

@@ -25,6 +25,8 @@ pub struct SyncConfig {
     pub slop: Duration,
     pub timeout: Duration,
     pub missing_flow: MissingFlow,
+    /// A camera frame stamped more than this before one that waits starts a new stream.
+    pub reorder_window: Duration,
 }
 
 /// A camera frame leaving the synchroniser, with its flow if one was paired.
@@ -127,7 +129,22 @@ impl<C, F> Synchronizer<C, F> {
         }
     }
 
-    /// A camera frame arrived. Returns the frames ready to run, in stamp order.
+    /// Releases waiting cameras stamped more than the reorder window after `stamp_ns`: a
+    /// camera that far back starts a new stream (a bag that loops, a restarted source), and
+    /// the old stream's frames must leave before the new one's, or the pipeline would see
+    /// the stamps jump back twice.
+    fn release_previous_stream(&mut self, stamp_ns: i64, out: &mut Vec<Paired<C, F>>) {
+        let window = i128::try_from(self.config.reorder_window.as_nanos()).unwrap_or(i128::MAX);
+        let ahead = |c: &Pending<C>| c.stamp_ns as i128 - stamp_ns as i128 > window;
+        while let Some(pos) = self.cameras.iter().position(ahead) {
+            if let Some(p) = self.cameras.remove(pos) {
+                self.release_unpaired(p, out);
+            }
+        }
+    }
+
+    /// A camera frame arrived. Returns the frames ready to run, in stamp order within a
+    /// stream.
     pub fn push_camera(&mut self, stamp_ns: i64, camera: C, now: Instant) -> Vec<Paired<C, F>> {
         self.counters.cameras += 1;
         let mut out = self.poll(now);
@@ -135,6 +152,7 @@ impl<C, F> Synchronizer<C, F> {
             self.counters.duplicate_camera += 1;
             return out;
         }
+        self.release_previous_stream(stamp_ns, &mut out);
         // The flow closest in stamp within the slop.
         let best = self
             .flows
@@ -266,6 +284,7 @@ mod tests {
             slop: Duration::from_millis(2),
             timeout: Duration::from_millis(50),
             missing_flow: policy,
+            reorder_window: Duration::from_millis(250),
         })
     }
 
@@ -349,7 +368,23 @@ mod tests {
             slop: Duration::ZERO,
             timeout: Duration::ZERO,
             missing_flow: MissingFlow::Zero,
+            reorder_window: Duration::from_millis(250),
         });
         assert_eq!(s.push_camera(1, 1, t0).len(), 1);
+    }
+
+    #[test]
+    fn a_stream_that_starts_again_leaves_after_the_old_one() {
+        let t0 = Instant::now();
+        let mut s = sync(MissingFlow::Zero);
+        // The last frame of a pass waits for its flow when the bag starts again.
+        assert!(s.push_camera(900 * MS, "last", t0).is_empty());
+        let out = s.push_camera(0, "first", t0);
+        assert_eq!(stamps(&out), vec![(900 * MS, false)]);
+        assert_eq!(stamps(&s.push_flow(0, "f0", t0)), vec![(0, true)]);
+        // Within the reorder window a later frame keeps waiting for its flow.
+        assert!(s.push_camera(200 * MS, "b", t0).is_empty());
+        assert!(s.push_camera(100 * MS, "a", t0).is_empty());
+        assert_eq!(s.pending(), (2, 0));
     }
 }
