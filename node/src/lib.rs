@@ -4,13 +4,15 @@
 pub mod allocator;
 pub mod bag_tools;
 pub mod bag_view;
+pub mod carla_bag;
 pub mod logging;
+pub mod netns;
 pub mod raw_cdr;
 pub mod replay;
 pub mod ros_context;
 pub mod viz;
 
-// The perception node (issue 7).
+// The perception node.
 pub mod diagnostics;
 pub mod ground_truth;
 pub mod live;

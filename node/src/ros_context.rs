@@ -10,7 +10,8 @@
 
 use std::net::Ipv4Addr;
 
-use ros2_client::{Context, Node, NodeName, NodeOptions};
+use ros2_client::{Context, MessageTypeName, Node, NodeName, NodeOptions};
+use scenefilter_msgs::RosMessage;
 
 /// Opting out of scenefilter's localhost-only default.
 pub const ALLOW_NETWORK_VAR: &str = "SCENEFILTER_ALLOW_NETWORK";
@@ -183,4 +184,10 @@ mod tests {
         ));
         assert!(env(&[("ROS_AUTOMATIC_DISCOVERY_RANGE", "everywhere")]).is_err());
     }
+}
+
+/// The DDS type name of message type `T` (`sensor_msgs::msg::dds_::Image_`, from its
+/// package and name).
+pub fn type_name<T: RosMessage>() -> MessageTypeName {
+    MessageTypeName::new(T::PACKAGE, T::NAME)
 }

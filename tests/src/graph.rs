@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
@@ -56,10 +56,7 @@ pub fn flow(ms: i64, w: u32, h: u32) -> Image {
     image::from_flow(Header::new(stamp(ms), "camera_optical_frame"), &f).unwrap()
 }
 
-/// The DDS type name of a ROS message type.
-pub fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
-}
+pub use scenefilter_node::ros_context::type_name;
 
 /// Reliable, keep last `depth`.
 pub fn reliable(depth: usize) -> QosProfile {

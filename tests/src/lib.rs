@@ -8,10 +8,8 @@ pub mod procs;
 
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
-use std::process::Command;
 
-/// Set in the environment of a process that runs inside the private namespace.
-pub const NETNS_MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
+pub use scenefilter_node::netns::NETNS_MARKER;
 
 /// The test data under `tests/fixtures/` (written by independent tools; see its README.md).
 pub fn fixtures() -> PathBuf {
@@ -25,25 +23,20 @@ pub fn fixtures() -> PathBuf {
 ///
 /// `test_path` is the test's path inside its binary, e.g. `image_and_odometry_over_loopback`.
 pub fn in_private_netns(test_path: &str) -> bool {
-    if std::env::var_os(NETNS_MARKER).is_some() {
+    if scenefilter_node::netns::inside() {
         return true;
     }
     let exe = std::env::current_exe().expect("test binary path");
-    let status = Command::new("unshare")
-        .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
-        .arg(&exe)
-        // --include-ignored: an ignored test that the caller asked for (`--ignored`) must
-        // run inside too, not be filtered out there and pass vacuously.
-        .args([
-            test_path,
-            "--exact",
-            "--nocapture",
-            "--test-threads=1",
-            "--include-ignored",
-        ])
-        .env(NETNS_MARKER, "1")
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .env("ROS_LOCALHOST_ONLY", "1")
+    // --include-ignored: an ignored test that the caller asked for (`--ignored`) must
+    // run inside too, not be filtered out there and pass vacuously.
+    let args = [
+        test_path,
+        "--exact",
+        "--nocapture",
+        "--test-threads=1",
+        "--include-ignored",
+    ];
+    let status = scenefilter_node::netns::command(&exe, args)
         .status()
         .expect("cannot run `unshare -n` (needs root and util-linux)");
     assert!(

@@ -6,18 +6,14 @@ use std::time::Duration;
 
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+use ros2_client::{Name, NodeName, NodeOptions, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::image;
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
-use scenefilter_msgs::RosMessage;
+use scenefilter_tests::graph::type_name;
 use scenefilter_tests::{in_private_netns, loopback_context};
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
-}
 
 #[test]
 fn image_and_odometry_over_loopback() {

@@ -12,7 +12,7 @@ use anyhow::{bail, Context as _, Result};
 use clap::Parser;
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, NodeOptions, QosProfile};
+use ros2_client::{Name, NodeOptions, QosProfile};
 use scenefilter_msgs::bag::{BagWriter, QosProfile as BagQos, TopicId, WriterOptions};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
@@ -21,7 +21,7 @@ use scenefilter_msgs::rosgraph_msgs::Clock;
 use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
-use scenefilter_node::ros_context::{start_node, RosEnv};
+use scenefilter_node::ros_context::{start_node, type_name, RosEnv};
 use tokio::sync::{mpsc, Mutex};
 
 #[derive(Parser, Debug)]
@@ -78,7 +78,7 @@ fn subscribe<M: RosMessage + Send + Sync + 'static>(
     };
     let ros_name = Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
     let t = node
-        .create_topic(&ros_name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)
+        .create_topic(&ros_name, type_name::<M>(), qos)
         .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
     let sub = node
         .create_subscription::<M>(&t, None)

@@ -11,7 +11,7 @@
 //! counts the frames that come out. Re-runs itself in a private network namespace
 //! (`unshare -n`) when not in one.
 //!
-//! Usage: `bench_node --help` (`USAGE` below).
+//! Usage: `bench_node --help`.
 
 use std::collections::HashMap;
 use std::process::{Command, Stdio};
@@ -19,9 +19,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _};
+use clap::Parser;
 use futures::StreamExt;
 use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_model::backend::{default_device, tensor_from_vec};
 use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilter, State};
 use scenefilter_msgs::builtin_interfaces::Time;
@@ -32,73 +33,43 @@ use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::RosMessage;
 use scenefilter_node::diagnostics::{percentile, value};
+use scenefilter_node::netns;
 use scenefilter_node::params::{CommandLine, Inference};
 use scenefilter_node::pipeline::load_model;
+use scenefilter_node::ros_context::type_name;
 use serde::de::DeserializeOwned;
 
-const USAGE: &str = "\
-bench_node: perception_node's end-to-end latency over loopback DDS against the bare step
-usage: bench_node [--width 512] [--height 256] [--frames 20] [--config seed|tiny]
-                  [--weights FILE] [--inference fast|burn]
-                  [--rates 0.7,0.85,0.95,1.05 (multiples of 1/latency)]
-SCENEFILTER_MALLOC=default keeps glibc's malloc defaults in both processes.
-";
-
 const DOMAIN: u16 = 91;
-const MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
 /// Outputs timed per frame: segmentation, depth, odometry.
 const OUTPUTS: usize = 3;
 
+#[derive(Parser, Debug)]
+#[command(
+    about = "perception_node's end-to-end latency over loopback DDS against the bare step",
+    after_help = "SCENEFILTER_MALLOC=default keeps glibc's malloc defaults in both processes."
+)]
 struct Args {
+    /// Input width.
+    #[arg(long, default_value_t = 512)]
     width: u32,
+    /// Input height.
+    #[arg(long, default_value_t = 256)]
     height: u32,
+    /// Frames of phase 1 (at least 2).
+    #[arg(long, default_value_t = 20)]
     frames: usize,
+    /// Random network of this configuration (without --weights): seed or tiny.
+    #[arg(long, default_value = "seed")]
     config: String,
+    /// Weights file instead of a random network.
+    #[arg(long)]
     weights: Option<String>,
+    /// fast or burn.
+    #[arg(long, default_value = "fast")]
     inference: String,
+    /// Phase 2 rates, multiples of 1 / the end-to-end p50.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.7, 0.85, 0.95, 1.05])]
     rates: Vec<f64>,
-}
-
-fn parse_args() -> anyhow::Result<Args> {
-    let mut a = Args {
-        width: 512,
-        height: 256,
-        frames: 20,
-        config: "seed".into(),
-        weights: None,
-        inference: "fast".into(),
-        rates: vec![0.7, 0.85, 0.95, 1.05],
-    };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let v = args.get(i + 1).cloned().unwrap_or_default();
-        match args[i].as_str() {
-            "--width" => a.width = v.parse()?,
-            "--height" => a.height = v.parse()?,
-            "--frames" => a.frames = v.parse()?,
-            "--config" => a.config = v,
-            "--weights" => a.weights = Some(v),
-            "--inference" => a.inference = v,
-            "--rates" => {
-                a.rates = v.split(',').map(str::parse).collect::<Result<_, _>>()?;
-            }
-            "--help" | "-h" => {
-                print!("{USAGE}");
-                std::process::exit(0);
-            }
-            other => bail!("unknown argument {other} (see --help)"),
-        }
-        i += 2;
-    }
-    if a.frames < 2 {
-        bail!("--frames must be at least 2");
-    }
-    Ok(a)
-}
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
 }
 
 fn dds<T>(r: Result<T, impl std::fmt::Debug>) -> anyhow::Result<T> {
@@ -160,20 +131,13 @@ impl Bare {
 fn main() -> anyhow::Result<()> {
     // As perception_node does, so that the bare step is timed under the same allocator.
     scenefilter_node::allocator::keep_freed_memory();
-    if std::env::var_os(MARKER).is_none() {
-        let exe = std::env::current_exe()?;
-        let status = Command::new("unshare")
-            .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
-            .arg(&exe)
-            .args(std::env::args().skip(1))
-            .env(MARKER, "1")
-            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .env("ROS_LOCALHOST_ONLY", "1")
-            .status()
-            .context("unshare -n (needs root)")?;
+    let a = Args::parse();
+    if a.frames < 2 {
+        bail!("--frames must be at least 2");
+    }
+    if let Some(status) = netns::rerun_inside().context("unshare -n (needs root)")? {
         std::process::exit(status.code().unwrap_or(1));
     }
-    let a = parse_args()?;
     let cl = CommandLine::parse(node_args(&a))?;
     let params = cl.node_params()?;
     let (model, _) = load_model(&params)?;

@@ -17,15 +17,14 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _};
 use clap::Parser;
 use futures::StreamExt;
-use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
+use ros2_client::{Name, NodeName, NodeOptions};
 use scenefilter_msgs::bag::{Bag, BagWriter, Compression, QosProfile, ReadOptions, WriterOptions};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
+use scenefilter_node::netns;
 use scenefilter_node::replay::{replay, ReplayControl, ReplayOptions};
-use scenefilter_node::ros_context::RosEnv;
-
-const MARKER: &str = "SCENEFILTER_PRIVATE_NETNS";
+use scenefilter_node::ros_context::{type_name, RosEnv};
 
 #[derive(Parser, Debug)]
 #[command(about = "Replay throughput of 512x1024 rgb8 frames")]
@@ -43,15 +42,8 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    if std::env::var_os(MARKER).is_none() {
-        let exe = std::env::current_exe()?;
-        let status = std::process::Command::new("unshare")
-            .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
-            .arg(exe)
-            .args(std::env::args_os().skip(1))
-            .env(MARKER, "1")
-            .status()
-            .context("`unshare -n` (needs root and util-linux)")?;
+    let rerun = netns::rerun_inside().context("`unshare -n` (needs root and util-linux)")?;
+    if let Some(status) = rerun {
         std::process::exit(status.code().unwrap_or(1));
     }
     let compression = match args.compression.as_str() {
@@ -141,7 +133,7 @@ fn main() -> anyhow::Result<()> {
     let t = node
         .create_topic(
             &Name::parse("/camera/image_raw")?,
-            MessageTypeName::new("sensor_msgs", "Image"),
+            type_name::<Image>(),
             &qos,
         )
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
