@@ -15,7 +15,7 @@ use anyhow::Context as _;
 use futures::StreamExt;
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
-    MessageTypeName, Name, Node, NodeOptions, ParameterValue, Publisher, QosProfile,
+    MessageTypeName, Name, Node, NodeOptions, ParameterValue, Publisher, QosProfile, Subscription,
 };
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
@@ -23,25 +23,26 @@ use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use scenefilter_msgs::tf2_msgs::TFMessage;
-use scenefilter_msgs::RosMessage;
 use serde::{Deserialize, Serialize};
 
 use crate::diagnostics::{Diagnostics, Sources};
-use crate::outputs::{self, Frames, ImageWants};
+use crate::ground_truth::LiveTruth;
+use crate::outputs::{
+    self, Frames, Kind, Output, OutputMessage, OutputSet, OutputSpec, Sink, When, OUTPUTS,
+};
 use crate::params::{CommandLine, ImageTransport, NodeParams, ParamSet, ParamValue, RuntimeParams};
-use crate::pipeline::{load_model, Pipeline, PipelineConfig, PipelineCounters, Wants, WarnLimiter};
-use crate::ros_context::{start_node, RosEnv};
+use crate::pipeline::{
+    load_model, FrameOutput, Pipeline, PipelineConfig, PipelineCounters, WarnLimiter,
+};
+use crate::ros_context::{start_node, type_name, RosEnv};
 use crate::slot::LatestSlot;
 use crate::sync::{Paired, SyncConfig, Synchronizer};
+use crate::viz::{FrameLog, Visualizer};
 
 /// `std_msgs/msg/Empty` as DDS carries it (one placeholder byte).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Empty {
     pub structure_needs_at_least_one_member: u8,
-}
-
-fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
 }
 
 fn qos(reliable: bool, depth: usize) -> QosProfile {
@@ -130,33 +131,6 @@ fn node_options(initial: &ParamSet, live: Arc<LiveParams>) -> NodeOptions {
     }))
 }
 
-/// Which outputs somebody reads. The image decoders nobody reads are not run, and nothing
-/// is published on a topic with no reader: a reliable RustDDS 0.15 writer with no matched
-/// reader keeps every sample (up to 8192, whatever its KeepLast depth), so an unread `pose`
-/// held megabytes at the node's rate, and an unread `/diagnostics` grew for hours.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Listeners {
-    segmentation: bool,
-    segmentation_color: bool,
-    depth: bool,
-    pose: bool,
-    odom: bool,
-    tf: bool,
-}
-
-impl Listeners {
-    fn named(&self) -> [(&'static str, bool); 6] {
-        [
-            ("segmentation", self.segmentation),
-            ("segmentation_color", self.segmentation_color),
-            ("depth", self.depth),
-            ("pose", self.pose),
-            ("odom", self.odom),
-            ("tf", self.tf),
-        ]
-    }
-}
-
 /// The readers of the node's outputs, asked at each frame from the participant's
 /// discovered readers (SEDP) whose requested QoS the output's writer offers (RustDDS's own
 /// matching rule, `compliance_failure_wrt`): a reliable reader of a best-effort image
@@ -164,82 +138,120 @@ impl Listeners {
 /// rather than polled: a reader is in that set no later than the writer matches it, so an
 /// output a reader would have received is never held back. (A writer's own matched count
 /// in ros2-client logs an ERROR for each ask before its first match.)
+///
+/// Nothing is published on a topic with no reader: a reliable RustDDS 0.15 writer with no
+/// matched reader keeps every sample (up to 8192, whatever its KeepLast depth), so an
+/// unread `pose` would hold megabytes at the node's rate, and an unread `/diagnostics` grow
+/// for hours. The image decoders nobody reads are not run.
 struct Audience {
     participant: rustdds::DomainParticipant,
-    /// DDS topic name (`rt/...`) and offered QoS of segmentation, its colour image, depth,
-    /// pose, odom and tf.
-    outputs: [(String, rustdds::QosPolicies); 6],
-    diagnostics: (String, rustdds::QosPolicies),
+    /// DDS topic name (`rt/...`) and offered QoS of each row of [`OUTPUTS`].
+    outputs: Vec<(String, rustdds::QosPolicies)>,
 }
 
 impl Audience {
-    fn new(
-        participant: rustdds::DomainParticipant,
-        cl: &CommandLine,
-        p: &NodeParams,
-        image_qos: &QosProfile,
-        state_qos: &QosProfile,
-    ) -> Self {
-        let output = |name: &str, qos: &QosProfile| {
-            (
-                format!("rt{}", cl.resolve_topic(name)),
-                rustdds::QosPolicies::from(qos),
-            )
-        };
+    fn new(participant: rustdds::DomainParticipant, cl: &CommandLine, p: &NodeParams) -> Self {
+        let outputs = OUTPUTS
+            .iter()
+            .map(|spec| {
+                let topic = format!("rt{}", cl.resolve_topic((spec.topic)(p)));
+                (topic, rustdds::QosPolicies::from(&output_qos(spec, p)))
+            })
+            .collect();
         Audience {
             participant,
-            outputs: [
-                output(&p.segmentation_topic, image_qos),
-                output(&p.segmentation_color_topic, image_qos),
-                output(&p.depth_topic, image_qos),
-                output(&p.pose_topic, state_qos),
-                output(&p.odom_topic, state_qos),
-                output(&p.tf_topic, state_qos),
-            ],
-            diagnostics: output(&p.diagnostics_topic, state_qos),
+            outputs,
         }
     }
 
-    fn readers(&self) -> Vec<rustdds::discovery::DiscoveredReaderData> {
-        self.participant.discovered_readers()
-    }
-
-    fn reads(
-        readers: &[rustdds::discovery::DiscoveredReaderData],
-        (topic, offered): &(String, rustdds::QosPolicies),
-    ) -> bool {
-        readers.iter().any(|r| {
-            let t = &r.subscription_topic_data;
-            t.topic_name == *topic && offered.compliance_failure_wrt(&t.qos()).is_none()
-        })
-    }
-
-    fn listeners(&self) -> Listeners {
-        let readers = self.readers();
-        let [segmentation, segmentation_color, depth, pose, odom, tf] =
-            self.outputs.each_ref().map(|o| Self::reads(&readers, o));
-        Listeners {
-            segmentation,
-            segmentation_color,
-            depth,
-            pose,
-            odom,
-            tf,
-        }
-    }
-
-    fn reads_diagnostics(&self) -> bool {
-        Self::reads(&self.readers(), &self.diagnostics)
+    /// The outputs somebody reads now.
+    fn read(&self) -> OutputSet {
+        let readers = self.participant.discovered_readers();
+        OUTPUTS
+            .iter()
+            .zip(&self.outputs)
+            .filter(|(_, (topic, offered))| {
+                readers.iter().any(|r| {
+                    let t = &r.subscription_topic_data;
+                    t.topic_name == *topic && offered.compliance_failure_wrt(&t.qos()).is_none()
+                })
+            })
+            .map(|(spec, _)| spec.output)
+            .collect()
     }
 }
 
-struct Publishers {
-    segmentation: Publisher<Image>,
-    segmentation_color: Publisher<Image>,
-    depth: Publisher<Image>,
-    pose: Publisher<PoseStamped>,
-    odom: Publisher<Odometry>,
-    tf: Publisher<TFMessage>,
+fn output_qos(spec: &OutputSpec, p: &NodeParams) -> QosProfile {
+    let (reliable, depth) = spec.qos.of(p);
+    qos(reliable, depth)
+}
+
+/// A publisher of one output, of its row's type.
+enum AnyPublisher {
+    Image(Publisher<Image>),
+    PoseStamped(Publisher<PoseStamped>),
+    Odometry(Publisher<Odometry>),
+    TFMessage(Publisher<TFMessage>),
+    DiagnosticArray(Publisher<DiagnosticArray>),
+}
+
+/// The DDS side of the outputs: one publisher per row of [`OUTPUTS`].
+struct DdsSink {
+    publishers: Vec<AnyPublisher>,
+}
+
+impl DdsSink {
+    fn advertise(node: &mut Node, cl: &CommandLine, p: &NodeParams) -> anyhow::Result<Self> {
+        let mut publishers = Vec::with_capacity(OUTPUTS.len());
+        for spec in &OUTPUTS {
+            let (package, name) = spec.kind.ros_name();
+            let type_name = MessageTypeName::new(package, name);
+            let (t, resolved) = topic(node, cl, (spec.topic)(p), type_name, &output_qos(spec, p))?;
+            tracing::info!("publishing {resolved}");
+            let e = |e| anyhow::anyhow!("create publisher: {e:?}");
+            publishers.push(match spec.kind {
+                Kind::Image => AnyPublisher::Image(node.create_publisher(&t, None).map_err(e)?),
+                Kind::PoseStamped => {
+                    AnyPublisher::PoseStamped(node.create_publisher(&t, None).map_err(e)?)
+                }
+                Kind::Odometry => {
+                    AnyPublisher::Odometry(node.create_publisher(&t, None).map_err(e)?)
+                }
+                Kind::TFMessage => {
+                    AnyPublisher::TFMessage(node.create_publisher(&t, None).map_err(e)?)
+                }
+                Kind::DiagnosticArray => {
+                    AnyPublisher::DiagnosticArray(node.create_publisher(&t, None).map_err(e)?)
+                }
+            });
+        }
+        Ok(DdsSink { publishers })
+    }
+}
+
+impl Sink for &DdsSink {
+    type Error = String;
+    fn send(&mut self, output: Output, msg: OutputMessage, _log_ns: u64) -> Result<(), String> {
+        let sent = match (&self.publishers[output as usize], msg) {
+            (AnyPublisher::Image(p), OutputMessage::Image(m)) => {
+                p.publish(m).map_err(|e| format!("{e:?}"))
+            }
+            (AnyPublisher::PoseStamped(p), OutputMessage::PoseStamped(m)) => {
+                p.publish(m).map_err(|e| format!("{e:?}"))
+            }
+            (AnyPublisher::Odometry(p), OutputMessage::Odometry(m)) => {
+                p.publish(m).map_err(|e| format!("{e:?}"))
+            }
+            (AnyPublisher::TFMessage(p), OutputMessage::TFMessage(m)) => {
+                p.publish(m).map_err(|e| format!("{e:?}"))
+            }
+            (AnyPublisher::DiagnosticArray(p), OutputMessage::DiagnosticArray(m)) => {
+                p.publish(m).map_err(|e| format!("{e:?}"))
+            }
+            _ => Err(format!("{}: a message of another type", output.spec().name)),
+        };
+        sent
+    }
 }
 
 /// State shared between the tokio side and the inference thread.
@@ -252,6 +264,7 @@ struct Shared {
     /// Messages the receive side could not deserialise, by cause.
     receive_rejects: Mutex<std::collections::BTreeMap<&'static str, u64>>,
     audience: Audience,
+    sink: DdsSink,
     unsubscribed_skips: AtomicU64,
     unread_state_skips: AtomicU64,
     live: Arc<LiveParams>,
@@ -264,232 +277,116 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// Runs the node until SIGINT or SIGTERM.
-pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
-    let started = Instant::now();
-    let (model, model_config) = load_model(&params)?;
-    tracing::info!(
-        "network ready ({} backend, {} classes, input {}x{}) in {:.1} s",
-        scenefilter_model::backend::backend_name(),
-        model_config.num_classes(),
-        params.input_width,
-        params.input_height,
-        started.elapsed().as_secs_f64()
-    );
-    let live = Arc::new(LiveParams {
-        set: Mutex::new(cl.params.clone()),
-        runtime: Mutex::new(params.runtime.clone()),
-        generation: AtomicU64::new(0),
-    });
-    let env = RosEnv::from_env()?;
-    let context = env.context()?;
-    let mut node = start_node(
-        &context,
-        &cl.namespace,
-        &cl.node_name,
-        node_options(&cl.params, live.clone()),
-    )?;
-    if params.use_sim_time {
-        node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
-            .map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
+/// Creates topic `name` (resolved and remapped as the command line says).
+fn topic(
+    node: &mut Node,
+    cl: &CommandLine,
+    name: &str,
+    type_name: MessageTypeName,
+    q: &QosProfile,
+) -> anyhow::Result<(rustdds::Topic, String)> {
+    let resolved = cl.resolve_topic(name);
+    let ros_name = Name::parse(&resolved)
+        .map_err(|e| anyhow::anyhow!("topic `{resolved}` (from `{name}`): {e:?}"))?;
+    let t = node
+        .create_topic(&ros_name, type_name, q)
+        .map_err(|e| anyhow::anyhow!("topic `{resolved}`: {e:?}"))?;
+    Ok((t, resolved))
+}
+
+/// Subscribes to topic `name`; returns the subscription and the resolved name.
+fn subscribe<M: 'static>(
+    node: &mut Node,
+    cl: &CommandLine,
+    name: &str,
+    type_name: MessageTypeName,
+    q: &QosProfile,
+) -> anyhow::Result<(Subscription<M>, String)> {
+    let (t, resolved) = topic(node, cl, name, type_name, q)?;
+    let sub = node
+        .create_subscription::<M>(&t, None)
+        .map_err(|e| anyhow::anyhow!("subscribe {resolved}: {e:?}"))?;
+    Ok((sub, resolved))
+}
+
+/// The camera: raw, or image_transport's `compressed` on `camera_topic/compressed`.
+enum CameraSubscription {
+    Raw(Subscription<Image>),
+    Compressed(Subscription<CompressedImage>),
+}
+
+/// The node's inputs, with their resolved names.
+struct Inputs {
+    camera: (CameraSubscription, String),
+    flow: (Subscription<Image>, String),
+    info: (Subscription<CameraInfo>, String),
+    reset: (Subscription<Empty>, String),
+}
+
+impl Inputs {
+    fn subscribe(node: &mut Node, cl: &CommandLine, p: &NodeParams) -> anyhow::Result<Self> {
+        let input_qos = qos(p.input_reliable, p.input_qos_depth);
+        let camera = p.image_transport.topic(&cl.resolve_topic(&p.camera_topic));
+        let camera = match p.image_transport {
+            ImageTransport::Raw => {
+                let (s, n) = subscribe(node, cl, &camera, type_name::<Image>(), &input_qos)?;
+                (CameraSubscription::Raw(s), n)
+            }
+            ImageTransport::Compressed => {
+                let tn = type_name::<CompressedImage>();
+                let (s, n) = subscribe(node, cl, &camera, tn, &input_qos)?;
+                (CameraSubscription::Compressed(s), n)
+            }
+        };
+        Ok(Inputs {
+            camera,
+            flow: subscribe(node, cl, &p.flow_topic, type_name::<Image>(), &input_qos)?,
+            info: subscribe(
+                node,
+                cl,
+                &p.camera_info_topic,
+                type_name::<CameraInfo>(),
+                &input_qos,
+            )?,
+            reset: subscribe(
+                node,
+                cl,
+                &p.reset_topic,
+                MessageTypeName::new("std_msgs", "Empty"),
+                &qos(true, 10),
+            )?,
+        })
     }
-    let fqn = cl.fully_qualified_name();
+}
 
-    let topic = |node: &mut Node, name: &str, tn: MessageTypeName, q: &QosProfile| {
-        let resolved = cl.resolve_topic(name);
-        let ros_name = Name::parse(&resolved)
-            .map_err(|e| anyhow::anyhow!("topic `{resolved}` (from `{name}`): {e:?}"))?;
-        node.create_topic(&ros_name, tn, q)
-            .map_err(|e| anyhow::anyhow!("topic `{resolved}`: {e:?}"))
-            .map(|t| (t, resolved))
-    };
-    let input_qos = qos(params.input_reliable, params.input_qos_depth);
-    let image_qos = qos(params.image_reliable, params.image_qos_depth);
-    let state_qos = qos(true, params.state_qos_depth);
+/// A refused input message: the cause it is counted under, and why.
+type Refusal = (&'static str, String);
 
-    // The camera: raw, or image_transport's `compressed` on `camera_topic/compressed`.
-    let camera_source = params
-        .image_transport
-        .topic(&cl.resolve_topic(&params.camera_topic));
-    let camera_type = match params.image_transport {
-        ImageTransport::Raw => type_name::<Image>(),
-        ImageTransport::Compressed => type_name::<CompressedImage>(),
-    };
-    let (camera_topic, camera_name) = topic(&mut node, &camera_source, camera_type, &input_qos)?;
-    let (flow_topic, flow_name) = topic(
-        &mut node,
-        &params.flow_topic,
-        type_name::<Image>(),
-        &input_qos,
-    )?;
-    let (info_topic, _) = topic(
-        &mut node,
-        &params.camera_info_topic,
-        type_name::<CameraInfo>(),
-        &input_qos,
-    )?;
-    let (reset_topic, reset_name) = topic(
-        &mut node,
-        &params.reset_topic,
-        MessageTypeName::new("std_msgs", "Empty"),
-        &qos(true, 10),
-    )?;
-    let (camera_sub, compressed_sub) = match params.image_transport {
-        ImageTransport::Raw => (
-            Some(
-                node.create_subscription::<Image>(&camera_topic, None)
-                    .map_err(|e| anyhow::anyhow!("subscribe {camera_name}: {e:?}"))?,
-            ),
-            None,
-        ),
-        ImageTransport::Compressed => (
-            None,
-            Some(
-                node.create_subscription::<CompressedImage>(&camera_topic, None)
-                    .map_err(|e| anyhow::anyhow!("subscribe {camera_name}: {e:?}"))?,
-            ),
-        ),
-    };
-    let flow_sub = node
-        .create_subscription::<Image>(&flow_topic, None)
-        .map_err(|e| anyhow::anyhow!("subscribe {flow_name}: {e:?}"))?;
-    let info_sub = node
-        .create_subscription::<CameraInfo>(&info_topic, None)
-        .map_err(|e| anyhow::anyhow!("subscribe camera_info: {e:?}"))?;
-    let reset_sub = node
-        .create_subscription::<Empty>(&reset_topic, None)
-        .map_err(|e| anyhow::anyhow!("subscribe {reset_name}: {e:?}"))?;
-    // Optional ground truth (ground_truth_*_topic): per-frame scores in the Rerun log.
-    let truth = Arc::new(crate::ground_truth::LiveTruth::subscribe(
-        &mut node, &cl, &params,
-    )?);
+/// Runs `handle` on each message of `sub`. A message that does not deserialise (counted
+/// under `undecodable` when given, else ignored) or that `handle` refuses is a counted
+/// rejection with a rate-limited warning naming `topic`.
+async fn receive<M: 'static + serde::de::DeserializeOwned>(
+    shared: &Shared,
+    (sub, topic): (&Subscription<M>, &str),
+    undecodable: Option<&'static str>,
+    mut handle: impl FnMut(M) -> Result<(), Refusal>,
+) {
+    let mut warn = WarnLimiter::new(Duration::from_secs(10));
+    let mut stream = std::pin::pin!(sub.async_stream());
+    while let Some(item) = stream.next().await {
+        let refused = match item {
+            Ok((msg, _)) => handle(msg).err(),
+            Err(e) => undecodable.map(|cause| (cause, format!("{e:?}"))),
+        };
+        if let Some((cause, why)) = refused {
+            count_reject(shared, cause);
+            warn.warn(cause, &format_args!("{topic}: {why}"));
+        }
+    }
+}
 
-    let publisher = |node: &mut Node, name: &str, tn: MessageTypeName, q: &QosProfile| {
-        let (t, resolved) = topic(node, name, tn, q)?;
-        tracing::info!("publishing {resolved}");
-        anyhow::Ok(t)
-    };
-    let seg_t = publisher(
-        &mut node,
-        &params.segmentation_topic,
-        type_name::<Image>(),
-        &image_qos,
-    )?;
-    let color_t = publisher(
-        &mut node,
-        &params.segmentation_color_topic,
-        type_name::<Image>(),
-        &image_qos,
-    )?;
-    let depth_t = publisher(
-        &mut node,
-        &params.depth_topic,
-        type_name::<Image>(),
-        &image_qos,
-    )?;
-    let pose_t = publisher(
-        &mut node,
-        &params.pose_topic,
-        type_name::<PoseStamped>(),
-        &state_qos,
-    )?;
-    let odom_t = publisher(
-        &mut node,
-        &params.odom_topic,
-        type_name::<Odometry>(),
-        &state_qos,
-    )?;
-    let tf_t = publisher(
-        &mut node,
-        &params.tf_topic,
-        type_name::<TFMessage>(),
-        &state_qos,
-    )?;
-    let diag_t = publisher(
-        &mut node,
-        &params.diagnostics_topic,
-        type_name::<DiagnosticArray>(),
-        &state_qos,
-    )?;
-    let create_err = |e| anyhow::anyhow!("create publisher: {e:?}");
-    let publishers = Arc::new(Publishers {
-        segmentation: node.create_publisher(&seg_t, None).map_err(create_err)?,
-        segmentation_color: node.create_publisher(&color_t, None).map_err(create_err)?,
-        depth: node.create_publisher(&depth_t, None).map_err(create_err)?,
-        pose: node.create_publisher(&pose_t, None).map_err(create_err)?,
-        odom: node.create_publisher(&odom_t, None).map_err(create_err)?,
-        tf: node.create_publisher(&tf_t, None).map_err(create_err)?,
-    });
-    let diag_pub: Publisher<DiagnosticArray> =
-        node.create_publisher(&diag_t, None).map_err(create_err)?;
-
-    let mut pipeline = Pipeline::new(model, PipelineConfig::from_params(&params))
-        .with_warn_interval(Duration::from_secs_f64(params.warn_interval));
-    let shared = Arc::new(Shared {
-        slot: LatestSlot::new(),
-        sync: Mutex::new(Synchronizer::new(sync_config(&params.runtime))),
-        diagnostics: Mutex::new(Diagnostics::new(
-            format!("{}: perception", cl.node_name),
-            fqn.clone(),
-        )),
-        counters: Mutex::new(PipelineCounters::default()),
-        receive_rejects: Mutex::new(Default::default()),
-        audience: Audience::new(
-            context.domain_participant(),
-            &cl,
-            &params,
-            &image_qos,
-            &state_qos,
-        ),
-        unsubscribed_skips: AtomicU64::new(0),
-        unread_state_skips: AtomicU64::new(0),
-        live: live.clone(),
-        reset: pipeline.reset_handle(),
-        camera_info: Mutex::new(None),
-    });
-    tracing::info!("inference: {}", pipeline.inference().as_str());
-
-    let frames = Frames {
-        odom: params.odom_frame.clone(),
-        camera: params.camera_frame.clone(),
-    };
-    let viz = crate::viz::Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
-    let inference = {
-        let shared = shared.clone();
-        let publishers = publishers.clone();
-        let truth = truth.clone();
-        std::thread::Builder::new()
-            .name("inference".into())
-            .spawn(move || {
-                inference_loop(
-                    &mut pipeline,
-                    &shared,
-                    &publishers,
-                    &frames,
-                    viz.as_ref(),
-                    &truth,
-                );
-                if let Some(viz) = viz {
-                    match viz.finish() {
-                        Ok(s) => tracing::info!(
-                            "rerun: {} frames logged, {} dropped",
-                            s.logged,
-                            s.dropped
-                        ),
-                        Err(e) => tracing::warn!("rerun: {e}"),
-                    }
-                }
-            })
-            .context("starting the inference thread")?
-    };
-    tracing::info!(
-        "{fqn} up: {} + {} -> {}",
-        camera_name,
-        flow_name,
-        cl.resolve_topic(&params.segmentation_topic)
-    );
-
-    // The receive side: each loop only deserialises, pairs and hands over.
+/// The camera stream into the synchroniser.
+async fn receive_camera(shared: &Shared, (sub, topic): &(CameraSubscription, String)) {
     let on_camera = |img: Image| {
         lock(&shared.diagnostics).input();
         let stamp = img.header.stamp.to_nanos();
@@ -498,120 +395,72 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
             shared.slot.put(p);
         });
     };
-    let camera_loop = async {
-        let mut warn = WarnLimiter::new(Duration::from_secs(10));
-        if let Some(sub) = &camera_sub {
-            let mut stream = std::pin::pin!(sub.async_stream());
-            while let Some(item) = stream.next().await {
-                match item {
-                    Ok((img, _)) => on_camera(img),
-                    Err(e) => {
-                        count_reject(&shared, "camera_undecodable");
-                        warn.warn("camera_undecodable", &format_args!("{camera_name}: {e:?}"));
-                    }
-                }
-            }
-        } else if let Some(sub) = &compressed_sub {
-            let mut stream = std::pin::pin!(sub.async_stream());
-            while let Some(item) = stream.next().await {
-                match item {
-                    // A bad or truncated file is a counted rejection, as bad CDR is.
-                    Ok((msg, _)) => match scenefilter_msgs::compressed::decode(&msg) {
-                        Ok(img) => on_camera(img),
-                        Err(e) => {
-                            count_reject(&shared, "camera_compressed_undecodable");
-                            warn.warn(
-                                "camera_compressed_undecodable",
-                                &format_args!("{camera_name}: {e}"),
-                            );
-                        }
-                    },
-                    Err(e) => {
-                        count_reject(&shared, "camera_undecodable");
-                        warn.warn("camera_undecodable", &format_args!("{camera_name}: {e:?}"));
-                    }
-                }
-            }
+    let undecodable = Some("camera_undecodable");
+    match sub {
+        CameraSubscription::Raw(sub) => {
+            receive(shared, (sub, topic), undecodable, |img| {
+                on_camera(img);
+                Ok(())
+            })
+            .await
         }
-    };
-    let flow_loop = async {
-        let mut stream = std::pin::pin!(flow_sub.async_stream());
-        let mut warn = WarnLimiter::new(Duration::from_secs(10));
-        while let Some(item) = stream.next().await {
-            match item {
-                Ok((img, _)) => {
-                    let stamp = img.header.stamp.to_nanos();
-                    let ready = lock(&shared.sync).push_flow(stamp, img, Instant::now());
-                    ready.into_iter().for_each(|p| {
-                        shared.slot.put(p);
-                    });
-                }
-                Err(e) => {
-                    count_reject(&shared, "flow_undecodable");
-                    warn.warn("flow_undecodable", &format_args!("{flow_name}: {e:?}"));
-                }
-            }
+        // A bad or truncated file is a counted rejection, as bad CDR is.
+        CameraSubscription::Compressed(sub) => {
+            receive(shared, (sub, topic), undecodable, |msg| {
+                let img = scenefilter_msgs::compressed::decode(&msg)
+                    .map_err(|e| ("camera_compressed_undecodable", e.to_string()))?;
+                on_camera(img);
+                Ok(())
+            })
+            .await
         }
-    };
-    let info_loop = async {
-        let mut stream = std::pin::pin!(info_sub.async_stream());
-        while let Some(item) = stream.next().await {
-            if let Ok((info, _)) = item {
-                tracing::trace!("camera_info {}x{}", info.width, info.height);
-                *lock(&shared.camera_info) = Some(info);
-            }
-        }
-    };
-    let reset_loop = async {
-        let mut stream = std::pin::pin!(reset_sub.async_stream());
-        while let Some(item) = stream.next().await {
-            if item.is_ok() {
-                tracing::info!("reset requested on {reset_name}");
-                shared.reset.store(true, Ordering::Release);
-            }
-        }
-    };
-    let housekeeping = async {
-        let mut tick = tokio::time::interval(Duration::from_millis(5));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut last_generation = 0;
-        let mut last_report = Instant::now();
-        let period = Duration::from_secs_f64(params.diagnostics_period);
-        loop {
-            tick.tick().await;
-            let generation = live.generation.load(Ordering::Acquire);
-            if generation != last_generation {
-                last_generation = generation;
-                let rt = lock(&live.runtime).clone();
-                lock(&shared.sync).set_config(sync_config(&rt));
-            }
-            let ready = lock(&shared.sync).poll(Instant::now());
-            ready.into_iter().for_each(|p| {
-                shared.slot.put(p);
-            });
-            if last_report.elapsed() >= period {
-                last_report = Instant::now();
-                // The report is made either way: it closes the window its rates cover.
-                publish_diagnostics(&shared, &node, &diag_pub);
-            }
-        }
-    };
+    }
+}
 
+/// Runs the node until SIGINT or SIGTERM.
+pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
+    let pipeline = load_pipeline(&params)?;
+    let live = Arc::new(LiveParams {
+        set: Mutex::new(cl.params.clone()),
+        runtime: Mutex::new(params.runtime.clone()),
+        generation: AtomicU64::new(0),
+    });
+
+    let context = RosEnv::from_env()?.context()?;
+    let options = node_options(&cl.params, live.clone());
+    let mut node = start_node(&context, &cl.namespace, &cl.node_name, options)?;
+    if params.use_sim_time {
+        node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
+            .map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
+    }
+    let inputs = Inputs::subscribe(&mut node, &cl, &params)?;
+    // Optional ground truth (ground_truth_*_topic): per-frame scores in the Rerun log.
+    let truth = Arc::new(LiveTruth::subscribe(&mut node, &cl, &params)?);
+    let sink = DdsSink::advertise(&mut node, &cl, &params)?;
+    let audience = Audience::new(context.domain_participant(), &cl, &params);
+    let shared = Arc::new(Shared::new(&cl, &params, audience, sink, &pipeline, &live));
+
+    let inference = spawn_inference(pipeline, &params, shared.clone(), truth.clone())?;
+    let fqn = cl.fully_qualified_name();
+    tracing::info!(
+        "{fqn} up: {} + {} -> {}",
+        inputs.camera.1,
+        inputs.flow.1,
+        cl.resolve_topic(&params.segmentation_topic)
+    );
     tokio::select! {
-        _ = camera_loop => tracing::warn!("camera stream ended"),
-        _ = flow_loop => tracing::warn!("flow stream ended"),
-        _ = info_loop => {},
-        _ = reset_loop => {},
+        _ = inputs.receive(&shared) => {},
         _ = truth.receive() => {},
-        _ = housekeeping => {},
+        _ = housekeeping(&shared, &node, &live, params.diagnostics_period) => {},
         signal = shutdown_signal() => tracing::info!("{signal}: finishing the frame in flight"),
     }
+
     shared.slot.close();
     let joined = tokio::task::spawn_blocking(move || inference.join()).await;
     if !matches!(joined, Ok(Ok(()))) {
         tracing::error!("the inference thread ended abnormally");
     }
-    publish_diagnostics(&shared, &node, &diag_pub);
+    publish_diagnostics(&shared, &node);
     let outputs = lock(&shared.diagnostics).outputs_total();
     tracing::info!("{fqn} stopped after {outputs} frames");
     if let Some(m) = truth.metrics() {
@@ -620,11 +469,151 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The network and the pipeline around it.
+fn load_pipeline(params: &NodeParams) -> anyhow::Result<Pipeline> {
+    let started = Instant::now();
+    let (model, model_config) = load_model(params)?;
+    tracing::info!(
+        "network ready ({} backend, {} classes, input {}x{}) in {:.1} s",
+        scenefilter_model::backend::backend_name(),
+        model_config.num_classes(),
+        params.input_width,
+        params.input_height,
+        started.elapsed().as_secs_f64()
+    );
+    let pipeline = Pipeline::new(model, PipelineConfig::from_params(params))
+        .with_warn_interval(Duration::from_secs_f64(params.warn_interval));
+    tracing::info!("inference: {}", pipeline.inference().as_str());
+    Ok(pipeline)
+}
+
+impl Shared {
+    fn new(
+        cl: &CommandLine,
+        params: &NodeParams,
+        audience: Audience,
+        sink: DdsSink,
+        pipeline: &Pipeline,
+        live: &Arc<LiveParams>,
+    ) -> Shared {
+        Shared {
+            slot: LatestSlot::new(),
+            sync: Mutex::new(Synchronizer::new(sync_config(&params.runtime))),
+            diagnostics: Mutex::new(Diagnostics::new(
+                format!("{}: perception", cl.node_name),
+                cl.fully_qualified_name(),
+            )),
+            counters: Mutex::new(PipelineCounters::default()),
+            receive_rejects: Mutex::new(Default::default()),
+            audience,
+            sink,
+            unsubscribed_skips: AtomicU64::new(0),
+            unread_state_skips: AtomicU64::new(0),
+            live: live.clone(),
+            reset: pipeline.reset_handle(),
+            camera_info: Mutex::new(None),
+        }
+    }
+}
+
+/// The inference thread: runs the pipeline on the newest pair and publishes, until the
+/// slot is closed; then closes the Rerun log.
+fn spawn_inference(
+    mut pipeline: Pipeline,
+    params: &NodeParams,
+    shared: Arc<Shared>,
+    truth: Arc<LiveTruth>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    let frames = Frames {
+        odom: params.odom_frame.clone(),
+        camera: params.camera_frame.clone(),
+    };
+    let viz = Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
+    std::thread::Builder::new()
+        .name("inference".into())
+        .spawn(move || {
+            inference_loop(&mut pipeline, &shared, &frames, viz.as_ref(), &truth);
+            if let Some(viz) = viz {
+                match viz.finish() {
+                    Ok(s) => {
+                        tracing::info!("rerun: {} frames logged, {} dropped", s.logged, s.dropped)
+                    }
+                    Err(e) => tracing::warn!("rerun: {e}"),
+                }
+            }
+        })
+        .context("starting the inference thread")
+}
+
+impl Inputs {
+    /// The receive side, until an input stream ends: each loop only deserialises, pairs
+    /// and hands over.
+    async fn receive(&self, shared: &Shared) {
+        let flow = receive(
+            shared,
+            (&self.flow.0, &self.flow.1),
+            Some("flow_undecodable"),
+            |img| {
+                let stamp = img.header.stamp.to_nanos();
+                let ready = lock(&shared.sync).push_flow(stamp, img, Instant::now());
+                ready.into_iter().for_each(|p| {
+                    shared.slot.put(p);
+                });
+                Ok(())
+            },
+        );
+        let info = receive(shared, (&self.info.0, &self.info.1), None, |info| {
+            tracing::trace!("camera_info {}x{}", info.width, info.height);
+            *lock(&shared.camera_info) = Some(info);
+            Ok(())
+        });
+        let reset = receive(shared, (&self.reset.0, &self.reset.1), None, |_| {
+            tracing::info!("reset requested on {}", self.reset.1);
+            shared.reset.store(true, Ordering::Release);
+            Ok(())
+        });
+        tokio::select! {
+            _ = receive_camera(shared, &self.camera) => tracing::warn!("camera stream ended"),
+            _ = flow => tracing::warn!("flow stream ended"),
+            _ = info => {},
+            _ = reset => {},
+        }
+    }
+}
+
+/// Every 5 ms: applies run-time parameter changes to the synchroniser, times out pairs
+/// that wait for a flow, and publishes `/diagnostics` every `period_s`.
+async fn housekeeping(shared: &Shared, node: &Node, live: &LiveParams, period_s: f64) {
+    let mut tick = tokio::time::interval(Duration::from_millis(5));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_generation = 0;
+    let mut last_report = Instant::now();
+    let period = Duration::from_secs_f64(period_s);
+    loop {
+        tick.tick().await;
+        let generation = live.generation.load(Ordering::Acquire);
+        if generation != last_generation {
+            last_generation = generation;
+            let rt = lock(&live.runtime).clone();
+            lock(&shared.sync).set_config(sync_config(&rt));
+        }
+        let ready = lock(&shared.sync).poll(Instant::now());
+        ready.into_iter().for_each(|p| {
+            shared.slot.put(p);
+        });
+        if last_report.elapsed() >= period {
+            last_report = Instant::now();
+            // The report is made either way: it closes the window its rates cover.
+            publish_diagnostics(shared, node);
+        }
+    }
+}
+
 fn count_reject(shared: &Shared, cause: &'static str) {
     *lock(&shared.receive_rejects).entry(cause).or_insert(0) += 1;
 }
 
-fn publish_diagnostics(shared: &Shared, node: &Node, publisher: &Publisher<DiagnosticArray>) {
+fn publish_diagnostics(shared: &Shared, node: &Node) {
     let sources = Sources {
         sync: lock(&shared.sync).counters(),
         slot: shared.slot.counters(),
@@ -640,11 +629,12 @@ fn publish_diagnostics(shared: &Shared, node: &Node, publisher: &Publisher<Diagn
     };
     let stamp = Time::from_nanos(node.time_now().to_nanos()).unwrap_or_default();
     let report = lock(&shared.diagnostics).report(stamp, &sources);
-    if !shared.audience.reads_diagnostics() {
+    if !shared.audience.read().contains(Output::Diagnostics) {
         return;
     }
-    if let Err(e) = publisher.publish(report) {
-        tracing::warn!("publishing diagnostics: {e:?}");
+    let msg = OutputMessage::DiagnosticArray(report);
+    if let Err(e) = (&shared.sink).send(Output::Diagnostics, msg, 0) {
+        tracing::warn!("publishing diagnostics: {e}");
     }
 }
 
@@ -670,15 +660,16 @@ async fn shutdown_signal() -> &'static str {
     }
 }
 
-/// Logs the outputs that gained or lost their last reader since `before` (all of them, at
-/// the first frame).
-fn log_listener_changes(before: Option<Listeners>, now: Listeners) {
-    for (i, (name, heard)) in now.named().into_iter().enumerate() {
-        if before.map(|b| b.named()[i].1) != Some(heard) {
+/// Logs the frame outputs that gained or lost their last reader since `before` (all of
+/// them, at the first frame).
+fn log_listener_changes(before: Option<OutputSet>, now: OutputSet) {
+    for spec in OUTPUTS.iter().filter(|s| s.when != When::Report) {
+        let heard = now.contains(spec.output);
+        if before.map(|b| b.contains(spec.output)) != Some(heard) {
             if heard {
-                tracing::info!("{name}: read, publishing");
+                tracing::info!("{}: read, publishing", spec.name);
             } else {
-                tracing::info!("{name}: no reader, not published");
+                tracing::info!("{}: no reader, not published", spec.name);
             }
         }
     }
@@ -687,15 +678,14 @@ fn log_listener_changes(before: Option<Listeners>, now: Listeners) {
 fn inference_loop(
     pipeline: &mut Pipeline,
     shared: &Shared,
-    publishers: &Publishers,
     frames: &Frames,
-    viz: Option<&crate::viz::Visualizer>,
-    truth: &crate::ground_truth::LiveTruth,
+    viz: Option<&Visualizer>,
+    truth: &LiveTruth,
 ) {
     let mut generation = 0;
     let mut logged_frames = 0u64;
     let mut publish_warn = WarnLimiter::new(Duration::from_secs(10));
-    let mut heard: Option<Listeners> = None;
+    let mut heard: Option<OutputSet> = None;
     loop {
         let Some(pair) = shared.slot.take_timeout(Duration::from_millis(100)) else {
             if shared.slot.is_closed() {
@@ -709,69 +699,29 @@ fn inference_loop(
             pipeline.set_runtime(lock(&shared.live.runtime).clone());
         }
         // What to compute: the images somebody reads now.
-        let l = shared.audience.listeners();
-        let image_wants = ImageWants {
-            segmentation: l.segmentation,
-            segmentation_color: l.segmentation_color,
-            depth: l.depth,
-        };
-        let wants = Wants {
-            class_ids: image_wants.segmentation || image_wants.segmentation_color,
-            depth: image_wants.depth,
-        };
-        let skipped = [
-            image_wants.segmentation,
-            image_wants.segmentation_color,
-            image_wants.depth,
-        ]
-        .iter()
-        .filter(|w| !**w)
-        .count();
-        let result = pipeline.process(&pair.camera, pair.flow.as_ref(), wants);
-        let out = match result {
-            Ok(out) => out,
-            Err(_) => {
-                // Counted and logged by the pipeline; nothing is published for it.
-                *lock(&shared.counters) = pipeline.counters().clone();
-                continue;
-            }
+        let built = shared.audience.read().images();
+        let result = pipeline.process(&pair.camera, pair.flow.as_ref(), built.decoders());
+        let Ok(out) = result else {
+            // Counted and logged by the pipeline; nothing is published for it.
+            *lock(&shared.counters) = pipeline.counters().clone();
+            continue;
         };
         shared
             .unsubscribed_skips
-            .fetch_add(skipped as u64, Ordering::Relaxed);
+            .fetch_add(built.images_left_out(), Ordering::Relaxed);
         let publish_tf = lock(&shared.live.runtime).publish_tf;
         // What to publish: what somebody reads after the step (a reader that came
         // during it gets the state outputs of this frame already).
-        let l = shared.audience.listeners();
-        log_listener_changes(heard.replace(l), l);
-        match outputs::build(&out, frames, image_wants) {
-            Ok(msgs) => {
-                let mut failed = false;
-                if let Some(m) = msgs.segmentation.filter(|_| l.segmentation) {
-                    failed |= publishers.segmentation.publish(m).is_err();
-                }
-                if let Some(m) = msgs.segmentation_color.filter(|_| l.segmentation_color) {
-                    failed |= publishers.segmentation_color.publish(m).is_err();
-                }
-                if let Some(m) = msgs.depth.filter(|_| l.depth) {
-                    failed |= publishers.depth.publish(m).is_err();
-                }
-                if l.pose {
-                    failed |= publishers.pose.publish(msgs.pose).is_err();
-                }
-                if l.odom {
-                    failed |= publishers.odom.publish(msgs.odom).is_err();
-                }
-                if publish_tf && l.tf {
-                    failed |= publishers.tf.publish(msgs.tf).is_err();
-                }
-                let unread = [!l.pose, !l.odom, publish_tf && !l.tf];
-                shared.unread_state_skips.fetch_add(
-                    unread.iter().filter(|u| **u).count() as u64,
-                    Ordering::Relaxed,
-                );
+        let read = shared.audience.read();
+        log_listener_changes(heard.replace(read), read);
+        let mut sink = &shared.sink;
+        match outputs::deliver(&mut sink, &out, frames, built, read, publish_tf, 0) {
+            Ok(delivery) => {
+                shared
+                    .unread_state_skips
+                    .fetch_add(delivery.unread_state, Ordering::Relaxed);
                 let mut d = lock(&shared.diagnostics);
-                if failed {
+                if delivery.error.is_some() {
                     d.publish_error();
                     publish_warn.warn("publish", &"publishing an output failed");
                 }
@@ -779,28 +729,7 @@ fn inference_loop(
                 drop(d);
                 let scores = truth.frame(&out, logged_frames);
                 if let Some(viz) = viz {
-                    let mut log =
-                        crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
-                    // The real intrinsics when camera_info came, scaled to the log's images.
-                    if let (Some(default), Some(info)) =
-                        (log.camera, lock(&shared.camera_info).as_ref())
-                    {
-                        if let Some(p) =
-                            outputs::pinhole_from_camera_info(info, default.width, default.height)
-                        {
-                            log.camera = Some(p);
-                        }
-                    }
-                    log.scalars.push((
-                        "latency_ms".into(),
-                        pair.received.elapsed().as_secs_f64() * 1e3,
-                    ));
-                    log.scalars
-                        .push(("dropped_frames".into(), viz.dropped() as f64));
-                    viz.log(log);
-                    scores.into_iter().for_each(|s| {
-                        viz.log(s);
-                    });
+                    log_frame(viz, shared, &out, &pair, logged_frames, scores);
                     logged_frames += 1;
                 }
             }
@@ -811,4 +740,32 @@ fn inference_loop(
         }
         *lock(&shared.counters) = pipeline.counters().clone();
     }
+}
+
+/// The Rerun log of a published frame and its ground-truth scores.
+fn log_frame(
+    viz: &Visualizer,
+    shared: &Shared,
+    out: &FrameOutput,
+    pair: &Paired<Image, Image>,
+    frame_index: u64,
+    scores: Vec<FrameLog>,
+) {
+    let mut log = crate::viz::frame_log_with_camera(out, frame_index, &pair.camera);
+    // The real intrinsics when camera_info came, scaled to the log's images.
+    if let (Some(default), Some(info)) = (log.camera, lock(&shared.camera_info).as_ref()) {
+        if let Some(p) = crate::viz::pinhole_from_camera_info(info, default.width, default.height) {
+            log.camera = Some(p);
+        }
+    }
+    log.scalars.push((
+        "latency_ms".into(),
+        pair.received.elapsed().as_secs_f64() * 1e3,
+    ));
+    log.scalars
+        .push(("dropped_frames".into(), viz.dropped() as f64));
+    viz.log(log);
+    scores.into_iter().for_each(|s| {
+        viz.log(s);
+    });
 }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use scenefilter_msgs::bag::{
-    Bag, BagWriter, OnError, QosProfile, ReadOptions, TopicId, WriterOptions,
+    Bag, BagError, BagMessage, BagWriter, OnError, QosProfile, ReadOptions, TopicId, WriterOptions,
 };
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
@@ -26,11 +26,12 @@ use scenefilter_msgs::RosMessage;
 use crate::diagnostics::{Diagnostics, Sources};
 use crate::ground_truth::{bounded, Evaluator, FrameScores};
 use crate::live::sync_config;
-use crate::outputs::{self, Frames, ImageWants};
-use crate::params::{CommandLine, NodeParams};
+use crate::outputs::{self, Frames, Kind, Output, OutputMessage, OutputSet, Sink, OUTPUTS};
+use crate::params::{CommandLine, ImageTransport, NodeParams};
 use crate::pipeline::{load_model, Pipeline, PipelineConfig, Wants};
 use crate::slot::SlotCounters;
 use crate::sync::{Paired, Synchronizer};
+use crate::viz::{frame_log_with_camera, FrameLog, Visualizer};
 
 pub use crate::ground_truth::{Metrics, DEPTH_RANGE, GT_DEPTH, GT_ODOM, GT_SEGMENTATION};
 
@@ -95,14 +96,292 @@ impl Summary {
     }
 }
 
-struct OutTopics {
-    segmentation: TopicId,
-    segmentation_color: TopicId,
-    depth: TopicId,
-    pose: TopicId,
-    odom: TopicId,
-    tf: TopicId,
-    diagnostics: TopicId,
+/// The output bag: one topic per row of [`OUTPUTS`].
+struct BagSink {
+    writer: BagWriter,
+    topics: Vec<TopicId>,
+}
+
+impl BagSink {
+    fn create(out: &Path, cl: &CommandLine, params: &NodeParams) -> anyhow::Result<BagSink> {
+        let mut writer = BagWriter::create(out, WriterOptions::default())
+            .with_context(|| format!("creating output bag {}", out.display()))?;
+        let mut topics = Vec::with_capacity(OUTPUTS.len());
+        for spec in &OUTPUTS {
+            let qos = match spec.qos.of(params) {
+                (true, depth) => QosProfile::reliable(depth as u32),
+                (false, depth) => QosProfile::sensor_data(depth as u32),
+            };
+            let name = cl.resolve_topic((spec.topic)(params));
+            topics.push(match spec.kind {
+                Kind::Image => writer.add_topic_for::<Image>(&name, &[qos])?,
+                Kind::PoseStamped => writer.add_topic_for::<PoseStamped>(&name, &[qos])?,
+                Kind::Odometry => writer.add_topic_for::<Odometry>(&name, &[qos])?,
+                Kind::TFMessage => writer.add_topic_for::<TFMessage>(&name, &[qos])?,
+                Kind::DiagnosticArray => writer.add_topic_for::<DiagnosticArray>(&name, &[qos])?,
+            });
+        }
+        Ok(BagSink { writer, topics })
+    }
+}
+
+impl Sink for BagSink {
+    type Error = BagError;
+    fn send(&mut self, output: Output, msg: OutputMessage, log_ns: u64) -> Result<(), BagError> {
+        let topic = self.topics[output as usize];
+        match &msg {
+            OutputMessage::Image(m) => self.writer.write(topic, log_ns, m),
+            OutputMessage::PoseStamped(m) => self.writer.write(topic, log_ns, m),
+            OutputMessage::Odometry(m) => self.writer.write(topic, log_ns, m),
+            OutputMessage::TFMessage(m) => self.writer.write(topic, log_ns, m),
+            OutputMessage::DiagnosticArray(m) => self.writer.write(topic, log_ns, m),
+        }
+    }
+}
+
+/// The state of an offline run between the bag's messages.
+struct Offline<'a> {
+    params: &'a NodeParams,
+    camera_topic: String,
+    flow_topic: String,
+    compressed: bool,
+    pipeline: Pipeline,
+    sync: Synchronizer<Image, Image>,
+    sink: BagSink,
+    frames: Frames,
+    diagnostics: Diagnostics,
+    evaluation: Evaluator,
+    viz: Option<Visualizer>,
+    step_total: Duration,
+    /// The log time of each camera frame waiting for its flow, by stamp.
+    log_of_camera: BTreeMap<i64, u64>,
+    logged_frames: u64,
+    /// Frame index of each logged stamp, for the per-frame scores that come later.
+    frame_of_stamp: BTreeMap<i64, u64>,
+}
+
+impl<'a> Offline<'a> {
+    fn new(
+        cl: &CommandLine,
+        params: &'a NodeParams,
+        camera_topic: String,
+        out: &Path,
+    ) -> anyhow::Result<Self> {
+        let (model, _) = load_model(params)?;
+        Ok(Offline {
+            params,
+            camera_topic,
+            flow_topic: cl.resolve_topic(&params.flow_topic),
+            compressed: params.image_transport == ImageTransport::Compressed,
+            pipeline: Pipeline::new(model, PipelineConfig::from_params(params))
+                .with_warn_interval(Duration::from_secs_f64(params.warn_interval)),
+            sync: Synchronizer::new(sync_config(&params.runtime)),
+            sink: BagSink::create(out, cl, params)?,
+            frames: Frames {
+                odom: params.odom_frame.clone(),
+                camera: params.camera_frame.clone(),
+            },
+            diagnostics: Diagnostics::new(
+                format!("{}: perception", cl.node_name),
+                cl.fully_qualified_name(),
+            ),
+            evaluation: Evaluator::new(),
+            viz: Visualizer::start(&params.rerun, "scenefilter").context("rerun")?,
+            step_total: Duration::ZERO,
+            log_of_camera: BTreeMap::new(),
+            logged_frames: 0,
+            frame_of_stamp: BTreeMap::new(),
+        })
+    }
+
+    /// A message of the input bag: camera and flow go to the synchroniser, ground truth to
+    /// the evaluation. Returns the pairs ready to run, `None` for a counted rejection.
+    fn receive(
+        &mut self,
+        msg: &BagMessage,
+        now: Instant,
+    ) -> anyhow::Result<Option<Vec<Paired<Image, Image>>>> {
+        let name = msg.topic.name.as_str();
+        let is_camera = name == self.camera_topic;
+        if !is_camera && name != self.flow_topic {
+            let scores = self.evaluation.bag_message(msg)?;
+            self.log_scores(scores);
+            return Ok(Some(self.sync.poll(now)));
+        }
+        let undecodable = if is_camera {
+            "camera_undecodable"
+        } else {
+            "flow_undecodable"
+        };
+        let img = match decode_image(msg, self.compressed && is_camera, undecodable) {
+            Ok(img) => img,
+            Err(cause) => {
+                self.pipeline.count_reject(cause);
+                return Ok(None);
+            }
+        };
+        let stamp = img.header.stamp.to_nanos();
+        Ok(Some(if is_camera {
+            self.diagnostics.input();
+            self.log_of_camera.insert(stamp, msg.log_time_ns);
+            bounded(&mut self.log_of_camera);
+            self.sync.push_camera(stamp, img, now)
+        } else {
+            self.sync.push_flow(stamp, img, now)
+        }))
+    }
+
+    /// Runs the pipeline on each pair and writes what it yields.
+    fn process(&mut self, pairs: Vec<Paired<Image, Image>>) -> anyhow::Result<()> {
+        for pair in pairs {
+            let log_ns = self.log_of_camera.remove(&pair.stamp_ns).unwrap_or(0);
+            let Ok(out) = self
+                .pipeline
+                .process(&pair.camera, pair.flow.as_ref(), Wants::ALL)
+            else {
+                continue; // counted by the pipeline
+            };
+            self.step_total += out.step_time;
+            let scores = self.evaluation.prediction(&out);
+            let publish_tf = self.params.runtime.publish_tf;
+            let all = OutputSet::ALL;
+            let delivery = outputs::deliver(
+                &mut self.sink,
+                &out,
+                &self.frames,
+                all,
+                all,
+                publish_tf,
+                log_ns,
+            )?;
+            if let Some(e) = delivery.error {
+                return Err(e.into());
+            }
+            self.diagnostics.output(Duration::ZERO, out.step_time);
+            if let Some(viz) = &self.viz {
+                let mut log = frame_log_with_camera(&out, self.logged_frames, &pair.camera);
+                if let Some(scores) = &scores {
+                    log.scalars.extend(scores.scalars());
+                    log.ground_truth_pose = scores.truth_pose;
+                }
+                // Offline nothing is real-time: wait for room instead of dropping.
+                viz.log_waiting(log);
+                self.frame_of_stamp.insert(out.stamp_ns, self.logged_frames);
+                bounded(&mut self.frame_of_stamp);
+                self.logged_frames += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Logs the scores of a ground-truth message that came after its frame.
+    fn log_scores(&self, scores: Option<FrameScores>) {
+        let (Some(viz), Some(scores)) = (&self.viz, scores) else {
+            return;
+        };
+        viz.log_waiting(FrameLog {
+            frame_index: self
+                .frame_of_stamp
+                .get(&scores.stamp_ns)
+                .copied()
+                .unwrap_or(0),
+            stamp_ns: scores.stamp_ns,
+            scalars: scores.scalars(),
+            ground_truth_pose: scores.truth_pose,
+            ..Default::default()
+        });
+    }
+
+    /// What the run did (`wall_s` is left to the caller).
+    fn summary(&self, input: &Path, out: &Path) -> Summary {
+        let counters = self.pipeline.counters();
+        let sync_counters = self.sync.counters();
+        let names = |m: &BTreeMap<&'static str, u64>| -> BTreeMap<String, u64> {
+            m.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+        };
+        Summary {
+            input: input.to_owned(),
+            output: out.to_owned(),
+            camera_frames: sync_counters.cameras,
+            flows: sync_counters.flows,
+            frames_out: counters.processed,
+            rejected: names(&counters.rejected),
+            resets: names(&counters.resets),
+            missing_flow_zero: sync_counters.missing_flow_zero,
+            wall_s: 0.0,
+            mean_step_ms: self.step_total.as_secs_f64() * 1e3 / counters.processed.max(1) as f64,
+            metrics: self.evaluation.finish(),
+            metrics_file: None,
+        }
+    }
+
+    /// Writes a `/diagnostics` report at log time `ns`.
+    fn report(&mut self, ns: u64) -> anyhow::Result<()> {
+        let report = self.diagnostics.report(
+            Time::from_nanos(ns as i64).unwrap_or_default(),
+            &Sources {
+                sync: self.sync.counters(),
+                slot: SlotCounters::default(),
+                pipeline: self.pipeline.counters().clone(),
+                unsubscribed_skips: 0,
+                unread_state_skips: 0,
+            },
+        );
+        let msg = OutputMessage::DiagnosticArray(report);
+        Ok(self.sink.send(Output::Diagnostics, msg, ns)?)
+    }
+}
+
+/// The camera topic of `params` in `bag`, or an error that lists the bag's topics.
+fn camera_topic(
+    bag: &Bag,
+    input: &Path,
+    cl: &CommandLine,
+    params: &NodeParams,
+) -> anyhow::Result<String> {
+    let camera_topic = params
+        .image_transport
+        .topic(&cl.resolve_topic(&params.camera_topic));
+    if bag.topic(&camera_topic).is_some() {
+        return Ok(camera_topic);
+    }
+    let compressed = params.image_transport == ImageTransport::Compressed;
+    let names: Vec<&str> = bag.topics().iter().map(|t| t.name.as_str()).collect();
+    let hint = if !compressed && bag.topic(&format!("{camera_topic}/compressed")).is_some() {
+        " or read its compressed twin with --image-transport compressed"
+    } else {
+        ""
+    };
+    anyhow::bail!(
+        "bag {} has no camera topic {camera_topic} (topics: {names:?}); remap with -r {camera_topic}:=NAME{hint}",
+        input.display()
+    )
+}
+
+/// A camera or flow message as an image; `Err(cause)` for a counted rejection, `undecodable`
+/// for bad CDR.
+fn decode_image(
+    msg: &BagMessage,
+    compressed: bool,
+    undecodable: &'static str,
+) -> Result<Image, &'static str> {
+    if compressed {
+        // image_transport's compressed camera: a bad or truncated file is a counted
+        // rejection, as bad CDR is.
+        let c = msg.decode::<CompressedImage>().map_err(|e| {
+            tracing::warn!("{e}");
+            undecodable
+        })?;
+        return scenefilter_msgs::compressed::decode(&c).map_err(|e| {
+            let stamp = c.header.stamp.to_nanos();
+            tracing::warn!("{} at {stamp} ns: {e}", msg.topic.name);
+            "camera_compressed_undecodable"
+        });
+    }
+    msg.decode::<Image>().map_err(|e| {
+        tracing::warn!("{e}");
+        undecodable
+    })
 }
 
 /// Runs the pipeline over `input`, writing the outputs to the new bag directory `out`.
@@ -114,146 +393,12 @@ pub fn run(
 ) -> anyhow::Result<Summary> {
     let wall = Instant::now();
     let bag = Bag::open(input).with_context(|| format!("opening bag {}", input.display()))?;
-    let camera_topic = params
-        .image_transport
-        .topic(&cl.resolve_topic(&params.camera_topic));
-    let compressed = params.image_transport == crate::params::ImageTransport::Compressed;
-    let flow_topic = cl.resolve_topic(&params.flow_topic);
-    if bag.topic(&camera_topic).is_none() {
-        let names: Vec<&str> = bag.topics().iter().map(|t| t.name.as_str()).collect();
-        let hint = if !compressed && bag.topic(&format!("{camera_topic}/compressed")).is_some() {
-            " or read its compressed twin with --image-transport compressed"
-        } else {
-            ""
-        };
-        anyhow::bail!(
-            "bag {} has no camera topic {camera_topic} (topics: {names:?}); remap with -r {camera_topic}:=NAME{hint}",
-            input.display()
-        );
-    }
-    let (model, _) = load_model(params)?;
-    let mut pipeline = Pipeline::new(model, PipelineConfig::from_params(params))
-        .with_warn_interval(Duration::from_secs_f64(params.warn_interval));
-    let mut sync: Synchronizer<Image, Image> = Synchronizer::new(sync_config(&params.runtime));
-
-    let mut writer = BagWriter::create(out, WriterOptions::default())
-        .with_context(|| format!("creating output bag {}", out.display()))?;
-    let image_qos = if params.image_reliable {
-        QosProfile::reliable(params.image_qos_depth as u32)
-    } else {
-        QosProfile::sensor_data(params.image_qos_depth as u32)
-    };
-    let state_qos = QosProfile::reliable(params.state_qos_depth as u32);
-    let topics = OutTopics {
-        segmentation: writer.add_topic_for::<Image>(
-            &cl.resolve_topic(&params.segmentation_topic),
-            std::slice::from_ref(&image_qos),
-        )?,
-        segmentation_color: writer.add_topic_for::<Image>(
-            &cl.resolve_topic(&params.segmentation_color_topic),
-            std::slice::from_ref(&image_qos),
-        )?,
-        depth: writer
-            .add_topic_for::<Image>(&cl.resolve_topic(&params.depth_topic), &[image_qos])?,
-        pose: writer.add_topic_for::<PoseStamped>(
-            &cl.resolve_topic(&params.pose_topic),
-            std::slice::from_ref(&state_qos),
-        )?,
-        odom: writer.add_topic_for::<Odometry>(
-            &cl.resolve_topic(&params.odom_topic),
-            std::slice::from_ref(&state_qos),
-        )?,
-        tf: writer.add_topic_for::<TFMessage>(
-            &cl.resolve_topic(&params.tf_topic),
-            std::slice::from_ref(&state_qos),
-        )?,
-        diagnostics: writer.add_topic_for::<DiagnosticArray>(
-            &cl.resolve_topic(&params.diagnostics_topic),
-            &[state_qos],
-        )?,
-    };
-    let frames = Frames {
-        odom: params.odom_frame.clone(),
-        camera: params.camera_frame.clone(),
-    };
-    let mut diagnostics = Diagnostics::new(
-        format!("{}: perception", cl.node_name),
-        cl.fully_qualified_name(),
-    );
-    let mut evaluation = Evaluator::new();
-    let mut step_total = Duration::ZERO;
+    let mut run = Offline::new(cl, params, camera_topic(&bag, input, cl, params)?, out)?;
     let period_ns = (params.diagnostics_period * 1e9) as u64;
     let mut next_report_ns: Option<u64> = None;
-
     // The recorded clock drives the synchroniser's timeout.
     let clock_base = Instant::now();
     let mut first_log_ns: Option<u64> = None;
-    let mut log_of_camera: BTreeMap<i64, u64> = BTreeMap::new();
-
-    let viz = crate::viz::Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
-    let mut logged_frames = 0u64;
-    // Frame index of each logged stamp, for the per-frame scores that come later.
-    let mut frame_of_stamp: BTreeMap<i64, u64> = BTreeMap::new();
-    let log_scores = |viz: &Option<crate::viz::Visualizer>,
-                      frame_of_stamp: &BTreeMap<i64, u64>,
-                      scores: Option<FrameScores>| {
-        let (Some(viz), Some(scores)) = (viz, scores) else {
-            return;
-        };
-        viz.log_waiting(crate::viz::FrameLog {
-            frame_index: frame_of_stamp.get(&scores.stamp_ns).copied().unwrap_or(0),
-            stamp_ns: scores.stamp_ns,
-            scalars: scores.scalars(),
-            ground_truth_pose: scores.truth_pose,
-            ..Default::default()
-        });
-    };
-    let mut process = |pairs: Vec<Paired<Image, Image>>,
-                       pipeline: &mut Pipeline,
-                       writer: &mut BagWriter,
-                       diagnostics: &mut Diagnostics,
-                       evaluation: &mut Evaluator,
-                       log_of_camera: &mut BTreeMap<i64, u64>,
-                       frame_of_stamp: &mut BTreeMap<i64, u64>|
-     -> anyhow::Result<()> {
-        for pair in pairs {
-            let log_ns = log_of_camera.remove(&pair.stamp_ns).unwrap_or(0);
-            let Ok(out) = pipeline.process(&pair.camera, pair.flow.as_ref(), Wants::ALL) else {
-                continue; // counted by the pipeline
-            };
-            step_total += out.step_time;
-            let scores = evaluation.prediction(&out);
-            let msgs = outputs::build(&out, &frames, ImageWants::ALL)?;
-            if let Some(m) = &msgs.segmentation {
-                writer.write(topics.segmentation, log_ns, m)?;
-            }
-            if let Some(m) = &msgs.segmentation_color {
-                writer.write(topics.segmentation_color, log_ns, m)?;
-            }
-            if let Some(m) = &msgs.depth {
-                writer.write(topics.depth, log_ns, m)?;
-            }
-            writer.write(topics.pose, log_ns, &msgs.pose)?;
-            writer.write(topics.odom, log_ns, &msgs.odom)?;
-            if params.runtime.publish_tf {
-                writer.write(topics.tf, log_ns, &msgs.tf)?;
-            }
-            diagnostics.output(Duration::ZERO, out.step_time);
-            if let Some(viz) = &viz {
-                let mut log = crate::viz::frame_log_with_camera(&out, logged_frames, &pair.camera);
-                if let Some(scores) = &scores {
-                    log.scalars.extend(scores.scalars());
-                    log.ground_truth_pose = scores.truth_pose;
-                }
-                // Offline nothing is real-time: wait for room instead of dropping.
-                viz.log_waiting(log);
-                frame_of_stamp.insert(out.stamp_ns, logged_frames);
-                bounded(frame_of_stamp);
-                logged_frames += 1;
-            }
-        }
-        Ok(())
-    };
 
     let options = ReadOptions {
         on_error: OnError::SkipRest,
@@ -264,147 +409,44 @@ pub fn run(
         let msg = msg?;
         let first = *first_log_ns.get_or_insert(msg.log_time_ns);
         let now = clock_base + Duration::from_nanos(msg.log_time_ns.saturating_sub(first));
-        let name = msg.topic.name.as_str();
-        let pairs = if name == camera_topic || name == flow_topic {
-            let decoded = if compressed && name == camera_topic {
-                // image_transport's compressed camera: a bad or truncated file is a
-                // counted rejection, as bad CDR is.
-                match msg.decode::<CompressedImage>() {
-                    Ok(c) => match scenefilter_msgs::compressed::decode(&c) {
-                        Ok(img) => Ok(img),
-                        Err(e) => {
-                            pipeline.count_reject("camera_compressed_undecodable");
-                            tracing::warn!(
-                                "{camera_topic} at {} ns: {e}",
-                                c.header.stamp.to_nanos()
-                            );
-                            continue;
-                        }
-                    },
-                    Err(e) => Err(e),
-                }
-            } else {
-                msg.decode::<Image>()
-            };
-            let img: Image = match decoded {
-                Ok(img) => img,
-                Err(e) => {
-                    let cause = if name == camera_topic {
-                        "camera_undecodable"
-                    } else {
-                        "flow_undecodable"
-                    };
-                    pipeline.count_reject(cause);
-                    tracing::warn!("{e}");
-                    continue;
-                }
-            };
-            let stamp = img.header.stamp.to_nanos();
-            if name == camera_topic {
-                diagnostics.input();
-                log_of_camera.insert(stamp, msg.log_time_ns);
-                bounded(&mut log_of_camera);
-                sync.push_camera(stamp, img, now)
-            } else {
-                sync.push_flow(stamp, img, now)
-            }
-        } else {
-            let scores = evaluation
-                .bag_message(&msg)
-                .with_context(|| format!("ground truth in {}", input.display()))?;
-            log_scores(&viz, &frame_of_stamp, scores);
-            sync.poll(now)
+        let Some(pairs) = run
+            .receive(&msg, now)
+            .with_context(|| format!("ground truth in {}", input.display()))?
+        else {
+            continue; // a counted rejection
         };
-        process(
-            pairs,
-            &mut pipeline,
-            &mut writer,
-            &mut diagnostics,
-            &mut evaluation,
-            &mut log_of_camera,
-            &mut frame_of_stamp,
-        )?;
+        run.process(pairs)?;
         let due = *next_report_ns.get_or_insert(msg.log_time_ns + period_ns);
         if msg.log_time_ns >= due {
             next_report_ns = Some(msg.log_time_ns + period_ns);
-            let report = diagnostics.report(
-                Time::from_nanos(msg.log_time_ns as i64).unwrap_or_default(),
-                &Sources {
-                    sync: sync.counters(),
-                    slot: SlotCounters::default(),
-                    pipeline: pipeline.counters().clone(),
-                    unsubscribed_skips: 0,
-                    unread_state_skips: 0,
-                },
-            );
-            writer.write(topics.diagnostics, msg.log_time_ns, &report)?;
+            run.report(msg.log_time_ns)?;
         }
     }
     for problem in messages.problems() {
         tracing::warn!("input bag: {problem}");
     }
-    let rest = sync.flush();
-    process(
-        rest,
-        &mut pipeline,
-        &mut writer,
-        &mut diagnostics,
-        &mut evaluation,
-        &mut log_of_camera,
-        &mut frame_of_stamp,
-    )?;
-    if let Some(viz) = viz {
+    let rest = run.sync.flush();
+    run.process(rest)?;
+    if let Some(viz) = run.viz.take() {
         let stats = viz.finish().context("rerun")?;
         tracing::info!("rerun: {} frames logged", stats.logged);
     }
-    let end_ns = bag.end_ns();
-    let report = diagnostics.report(
-        Time::from_nanos(end_ns as i64).unwrap_or_default(),
-        &Sources {
-            sync: sync.counters(),
-            slot: SlotCounters::default(),
-            pipeline: pipeline.counters().clone(),
-            unsubscribed_skips: 0,
-            unread_state_skips: 0,
-        },
-    );
-    writer.write(topics.diagnostics, end_ns, &report)?;
-    writer.finish().context("finishing the output bag")?;
-
-    let counters = pipeline.counters();
-    let sync_counters = sync.counters();
-    let metrics = evaluation.finish();
-    let mut summary = Summary {
-        input: input.to_owned(),
-        output: out.to_owned(),
-        camera_frames: sync_counters.cameras,
-        flows: sync_counters.flows,
-        frames_out: counters.processed,
-        rejected: counters
-            .rejected
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
-        resets: counters
-            .resets
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
-        missing_flow_zero: sync_counters.missing_flow_zero,
-        wall_s: wall.elapsed().as_secs_f64(),
-        mean_step_ms: step_total.as_secs_f64() * 1e3 / counters.processed.max(1) as f64,
-        metrics,
-        metrics_file: None,
-    };
-    let metrics_path = cl
-        .metrics
-        .clone()
-        .unwrap_or_else(|| out.join("metrics.json"));
+    run.report(bag.end_ns())?;
+    let mut summary = run.summary(input, out);
+    run.sink
+        .writer
+        .finish()
+        .context("finishing the output bag")?;
+    summary.wall_s = wall.elapsed().as_secs_f64();
     if summary.metrics.is_some() {
-        summary.metrics_file = Some(metrics_path.clone());
+        let path = cl
+            .metrics
+            .clone()
+            .unwrap_or_else(|| out.join("metrics.json"));
+        summary.metrics_file = Some(path.clone());
         let json = serde_json::to_string_pretty(&summary)?;
-        std::fs::write(&metrics_path, json)
-            .with_context(|| format!("writing metrics to {}", metrics_path.display()))?;
+        std::fs::write(&path, json)
+            .with_context(|| format!("writing metrics to {}", path.display()))?;
     }
     Ok(summary)
 }

@@ -2,23 +2,246 @@
 //! CARLA palette, `32FC1` depth in metres (REP-118), `PoseStamped` and `Odometry` in the
 //! odom frame with the camera as child (REP-105), the twist from the relative motion over
 //! dt, and the `odom -> camera_link` transform.
+//!
+//! [`OUTPUTS`] describes every output once (name, type, QoS, when it is made); live mode
+//! publishes them to DDS and offline mode writes them to a bag, both through [`deliver`]
+//! and a [`Sink`].
 
 use nalgebra::Vector3;
 use scenefilter_model::data::palette;
+use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::{PoseStamped, TransformStamped};
 use scenefilter_msgs::image::{self, ImageError, RgbImage};
 use scenefilter_msgs::nav_msgs::Odometry;
-use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
+use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::tf2_msgs::TFMessage;
+use scenefilter_msgs::RosMessage;
 
-use crate::pipeline::FrameOutput;
+use crate::params::NodeParams;
+use crate::pipeline::{FrameOutput, Wants};
 
 /// Frame names of the state outputs.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frames {
     pub odom: String,
     pub camera: String,
+}
+
+/// The node's outputs: the six of each frame, then `/diagnostics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Output {
+    Segmentation,
+    SegmentationColor,
+    Depth,
+    Pose,
+    Odom,
+    Tf,
+    Diagnostics,
+}
+
+/// The ROS type of an output's messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Image,
+    PoseStamped,
+    Odometry,
+    TFMessage,
+    DiagnosticArray,
+}
+
+impl Kind {
+    /// Package and short name, `("sensor_msgs", "Image")`.
+    pub fn ros_name(self) -> (&'static str, &'static str) {
+        fn of<T: RosMessage>() -> (&'static str, &'static str) {
+            (T::PACKAGE, T::NAME)
+        }
+        match self {
+            Kind::Image => of::<Image>(),
+            Kind::PoseStamped => of::<PoseStamped>(),
+            Kind::Odometry => of::<Odometry>(),
+            Kind::TFMessage => of::<TFMessage>(),
+            Kind::DiagnosticArray => of::<DiagnosticArray>(),
+        }
+    }
+}
+
+/// Which QoS parameters an output is offered with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QosClass {
+    /// `image_reliable` (else best effort), `image_qos_depth`.
+    Image,
+    /// Reliable, `state_qos_depth`.
+    State,
+}
+
+impl QosClass {
+    /// (reliable, history depth) from the parameters.
+    pub fn of(self, p: &NodeParams) -> (bool, usize) {
+        match self {
+            QosClass::Image => (p.image_reliable, p.image_qos_depth),
+            QosClass::State => (true, p.state_qos_depth),
+        }
+    }
+}
+
+/// When an output is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum When {
+    /// Built only when somebody reads it: its decoder is skipped otherwise.
+    Read,
+    /// Built every frame (the pose is computed anyway).
+    EveryFrame,
+    /// Every frame while the `publish_tf` parameter is set.
+    PublishTf,
+    /// Every `diagnostics_period`.
+    Report,
+}
+
+/// One row of [`OUTPUTS`].
+#[derive(Debug, Clone, Copy)]
+pub struct OutputSpec {
+    pub output: Output,
+    /// The name in logs.
+    pub name: &'static str,
+    pub kind: Kind,
+    pub qos: QosClass,
+    pub when: When,
+    /// The topic parameter's value (before name resolution).
+    pub topic: fn(&NodeParams) -> &str,
+}
+
+/// The node's outputs: the one description live and offline mode both build from.
+pub const OUTPUTS: [OutputSpec; 7] = [
+    OutputSpec {
+        output: Output::Segmentation,
+        name: "segmentation",
+        kind: Kind::Image,
+        qos: QosClass::Image,
+        when: When::Read,
+        topic: |p| &p.segmentation_topic,
+    },
+    OutputSpec {
+        output: Output::SegmentationColor,
+        name: "segmentation_color",
+        kind: Kind::Image,
+        qos: QosClass::Image,
+        when: When::Read,
+        topic: |p| &p.segmentation_color_topic,
+    },
+    OutputSpec {
+        output: Output::Depth,
+        name: "depth",
+        kind: Kind::Image,
+        qos: QosClass::Image,
+        when: When::Read,
+        topic: |p| &p.depth_topic,
+    },
+    OutputSpec {
+        output: Output::Pose,
+        name: "pose",
+        kind: Kind::PoseStamped,
+        qos: QosClass::State,
+        when: When::EveryFrame,
+        topic: |p| &p.pose_topic,
+    },
+    OutputSpec {
+        output: Output::Odom,
+        name: "odom",
+        kind: Kind::Odometry,
+        qos: QosClass::State,
+        when: When::EveryFrame,
+        topic: |p| &p.odom_topic,
+    },
+    OutputSpec {
+        output: Output::Tf,
+        name: "tf",
+        kind: Kind::TFMessage,
+        qos: QosClass::State,
+        when: When::PublishTf,
+        topic: |p| &p.tf_topic,
+    },
+    OutputSpec {
+        output: Output::Diagnostics,
+        name: "diagnostics",
+        kind: Kind::DiagnosticArray,
+        qos: QosClass::State,
+        when: When::Report,
+        topic: |p| &p.diagnostics_topic,
+    },
+];
+
+impl Output {
+    /// Its row of [`OUTPUTS`].
+    pub fn spec(self) -> &'static OutputSpec {
+        &OUTPUTS[self as usize]
+    }
+}
+
+/// A set of outputs: those somebody reads, those to build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct OutputSet(u8);
+
+impl OutputSet {
+    pub const NONE: OutputSet = OutputSet(0);
+    pub const ALL: OutputSet = OutputSet((1 << OUTPUTS.len()) - 1);
+
+    pub fn contains(self, o: Output) -> bool {
+        self.0 & (1 << o as u8) != 0
+    }
+
+    pub fn with(self, o: Output) -> OutputSet {
+        OutputSet(self.0 | (1 << o as u8))
+    }
+
+    /// The outputs built only when read ([`When::Read`]) that are in the set.
+    pub fn images(self) -> OutputSet {
+        OUTPUTS
+            .iter()
+            .filter(|s| s.when == When::Read && self.contains(s.output))
+            .map(|s| s.output)
+            .collect()
+    }
+
+    /// How many of the outputs built only when read this set leaves out.
+    pub fn images_left_out(self) -> u64 {
+        OUTPUTS
+            .iter()
+            .filter(|s| s.when == When::Read && !self.contains(s.output))
+            .count() as u64
+    }
+
+    /// The decoders the pipeline must run to build this set's images.
+    pub fn decoders(self) -> Wants {
+        Wants {
+            class_ids: self.contains(Output::Segmentation)
+                || self.contains(Output::SegmentationColor),
+            depth: self.contains(Output::Depth),
+        }
+    }
+}
+
+impl FromIterator<Output> for OutputSet {
+    fn from_iter<I: IntoIterator<Item = Output>>(iter: I) -> Self {
+        iter.into_iter().fold(OutputSet::NONE, OutputSet::with)
+    }
+}
+
+/// A message of one of the outputs.
+#[derive(Debug, Clone)]
+pub enum OutputMessage {
+    Image(Image),
+    PoseStamped(PoseStamped),
+    Odometry(Odometry),
+    TFMessage(TFMessage),
+    DiagnosticArray(DiagnosticArray),
+}
+
+/// Where the outputs go: the DDS publishers (live) or the output bag (offline).
+pub trait Sink {
+    type Error;
+    /// Sends `msg` on `output`'s topic; `log_ns` is the log time a bag records.
+    fn send(&mut self, output: Output, msg: OutputMessage, log_ns: u64) -> Result<(), Self::Error>;
 }
 
 /// The messages of one frame; image outputs are `None` when not built.
@@ -32,20 +255,62 @@ pub struct OutputMessages {
     pub tf: TFMessage,
 }
 
-/// Which image messages to build.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ImageWants {
-    pub segmentation: bool,
-    pub segmentation_color: bool,
-    pub depth: bool,
+impl OutputMessages {
+    /// Each message with its output, in the order of [`OUTPUTS`].
+    pub fn into_messages(self) -> impl Iterator<Item = (Output, OutputMessage)> {
+        let images = [
+            (Output::Segmentation, self.segmentation),
+            (Output::SegmentationColor, self.segmentation_color),
+            (Output::Depth, self.depth),
+        ]
+        .into_iter()
+        .filter_map(|(o, m)| m.map(|m| (o, OutputMessage::Image(m))));
+        images.chain([
+            (Output::Pose, OutputMessage::PoseStamped(self.pose)),
+            (Output::Odom, OutputMessage::Odometry(self.odom)),
+            (Output::Tf, OutputMessage::TFMessage(self.tf)),
+        ])
+    }
 }
 
-impl ImageWants {
-    pub const ALL: ImageWants = ImageWants {
-        segmentation: true,
-        segmentation_color: true,
-        depth: true,
+/// What [`deliver`] did besides sending.
+#[derive(Debug)]
+pub struct Delivery<E> {
+    /// Outputs of the frame made every frame but not sent, for want of a reader.
+    pub unread_state: u64,
+    /// The first failed send (the others were still tried).
+    pub error: Option<E>,
+}
+
+/// After the step, live and offline alike: builds the frame's messages (the images in
+/// `built`) and sends each one `read` holds to `sink`; `tf` only while `publish_tf` is set.
+pub fn deliver<S: Sink>(
+    sink: &mut S,
+    out: &FrameOutput,
+    frames: &Frames,
+    built: OutputSet,
+    read: OutputSet,
+    publish_tf: bool,
+    log_ns: u64,
+) -> Result<Delivery<S::Error>, ImageError> {
+    let mut delivery = Delivery {
+        unread_state: 0,
+        error: None,
     };
+    for (output, msg) in build(out, frames, built)?.into_messages() {
+        let when = output.spec().when;
+        if when == When::PublishTf && !publish_tf {
+            continue;
+        }
+        if !read.contains(output) {
+            delivery.unread_state += u64::from(when != When::Read);
+            continue;
+        }
+        if let Err(e) = sink.send(output, msg, log_ns) {
+            delivery.error.get_or_insert(e);
+        }
+    }
+    Ok(delivery)
 }
 
 /// `mono8` class ids.
@@ -88,55 +353,26 @@ pub fn twist(out: &FrameOutput) -> (Vector3<f64>, Vector3<f64>) {
     }
 }
 
-/// The pinhole of `info` (its `K`, for images of `info.width` x `info.height`) scaled to
-/// images of `width` x `height` (the outputs' resolution), binning and ROI ignored.
-/// `None` when `info` gives no usable intrinsics (zero size, non-finite or non-positive
-/// focal lengths): the caller then keeps its default field of view.
-pub fn pinhole_from_camera_info(
-    info: &CameraInfo,
-    width: u32,
-    height: u32,
-) -> Option<crate::viz::Pinhole> {
-    if info.width == 0 || info.height == 0 || width == 0 || height == 0 {
-        return None;
-    }
-    let k = &info.k;
-    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
-    if ![fx, fy, cx, cy].iter().all(|v| v.is_finite()) || fx <= 0.0 || fy <= 0.0 {
-        return None;
-    }
-    let sx = width as f64 / info.width as f64;
-    let sy = height as f64 / info.height as f64;
-    Some(crate::viz::Pinhole {
-        fx: fx * sx,
-        fy: fy * sy,
-        cx: cx * sx,
-        cy: cy * sy,
-        width,
-        height,
-    })
-}
-
 /// All messages of a frame.
 pub fn build(
     out: &FrameOutput,
     frames: &Frames,
-    wants: ImageWants,
+    wants: OutputSet,
 ) -> Result<OutputMessages, ImageError> {
     let state_header = Header::new(out.header.stamp, frames.odom.clone());
     let (linear, angular) = twist(out);
     Ok(OutputMessages {
-        segmentation: if wants.segmentation {
+        segmentation: if wants.contains(Output::Segmentation) {
             segmentation_image(out).transpose()?
         } else {
             None
         },
-        segmentation_color: if wants.segmentation_color {
+        segmentation_color: if wants.contains(Output::SegmentationColor) {
             segmentation_color_image(out).transpose()?
         } else {
             None
         },
-        depth: if wants.depth {
+        depth: if wants.contains(Output::Depth) {
             depth_image(out).transpose()?
         } else {
             None
@@ -167,17 +403,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn camera_info_pinhole_scales_to_the_output_size() {
-        let info = CameraInfo::pinhole(Header::default(), 1024, 512, 512.0, 510.0, 512.0, 256.0);
-        let p = pinhole_from_camera_info(&info, 128, 64).unwrap();
-        assert_eq!((p.width, p.height), (128, 64));
-        assert!((p.fx - 64.0).abs() < 1e-9 && (p.fy - 63.75).abs() < 1e-9);
-        assert!((p.cx - 64.0).abs() < 1e-9 && (p.cy - 32.0).abs() < 1e-9);
-        let mut bad = info.clone();
-        bad.k[0] = f64::NAN;
-        assert!(pinhole_from_camera_info(&bad, 128, 64).is_none());
-        let mut empty = info;
-        empty.width = 0;
-        assert!(pinhole_from_camera_info(&empty, 128, 64).is_none());
+    fn the_table_is_in_the_order_of_the_outputs() {
+        for (i, spec) in OUTPUTS.iter().enumerate() {
+            assert_eq!(spec.output as usize, i, "{}", spec.name);
+        }
+        assert_eq!(OutputSet::ALL.images_left_out(), 0);
+        assert_eq!(OutputSet::NONE.images_left_out(), 3);
     }
 }

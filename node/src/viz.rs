@@ -50,18 +50,29 @@ fn gray_plane(img: &image::GrayImage) -> Plane<u8> {
     }
 }
 
-/// The pinhole of a camera_info (its K matrix), `None` when it has no usable intrinsics.
+/// The pinhole of a camera_info (its K matrix, binning and ROI ignored); `None` when it
+/// gives no usable intrinsics (zero size, non-finite or non-positive focal lengths, a
+/// non-finite principal point): the caller then keeps its default field of view.
 pub fn pinhole_of(info: &CameraInfo) -> Option<Pinhole> {
     let k = &info.k;
-    let (fx, fy) = (k[0], k[4]);
-    (fx > 0.0 && fy > 0.0 && info.width > 0 && info.height > 0).then_some(Pinhole {
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    let finite = [fx, fy, cx, cy].iter().all(|v| v.is_finite());
+    (finite && fx > 0.0 && fy > 0.0 && info.width > 0 && info.height > 0).then_some(Pinhole {
         fx,
         fy,
-        cx: k[2],
-        cy: k[5],
+        cx,
+        cy,
         width: info.width,
         height: info.height,
     })
+}
+
+/// The pinhole of `info` scaled to images of `width` x `height` (the outputs' size).
+pub fn pinhole_from_camera_info(info: &CameraInfo, width: u32, height: u32) -> Option<Pinhole> {
+    if width == 0 || height == 0 {
+        return None;
+    }
+    pinhole_of(info).map(|p| p.scaled_to(width, height))
 }
 
 /// The camera image as RGB, resized to `size` when given (so the images share one
@@ -97,4 +108,25 @@ pub fn frame_log_with_camera(
         log.camera = Some(Pinhole::with_fov(w, h, DEFAULT_FOV_DEG));
     }
     log
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scenefilter_msgs::std_msgs::Header;
+
+    #[test]
+    fn camera_info_pinhole_scales_to_the_output_size() {
+        let info = CameraInfo::pinhole(Header::default(), 1024, 512, 512.0, 510.0, 512.0, 256.0);
+        let p = pinhole_from_camera_info(&info, 128, 64).unwrap();
+        assert_eq!((p.width, p.height), (128, 64));
+        assert!((p.fx - 64.0).abs() < 1e-9 && (p.fy - 63.75).abs() < 1e-9);
+        assert!((p.cx - 64.0).abs() < 1e-9 && (p.cy - 32.0).abs() < 1e-9);
+        let mut bad = info.clone();
+        bad.k[0] = f64::NAN;
+        assert!(pinhole_from_camera_info(&bad, 128, 64).is_none());
+        let mut empty = info;
+        empty.width = 0;
+        assert!(pinhole_from_camera_info(&empty, 128, 64).is_none());
+    }
 }

@@ -7,7 +7,7 @@ use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::image::{self, BufferRef, EncodeOptions, Encoding, FlowImage, RgbImage};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
-use scenefilter_node::outputs::{self, Frames, ImageWants};
+use scenefilter_node::outputs::{self, Frames, OutputSet};
 use scenefilter_node::params::{CommandLine, OutputSize};
 use scenefilter_node::pipeline::{
     load_model, FlowUse, Pipeline, PipelineConfig, Reject, ResetCause, Wants,
@@ -95,7 +95,7 @@ fn outputs_carry_the_input_stamp_and_sizes() {
         assert_eq!(out.header.frame_id, "camera_optical_frame");
         assert_eq!(out.flow, FlowUse::Given);
         assert_eq!(out.frame_in_stream, i as u64 + 1);
-        let msgs = outputs::build(&out, &frames, ImageWants::ALL).unwrap();
+        let msgs = outputs::build(&out, &frames, OutputSet::ALL).unwrap();
         let seg = msgs.segmentation.unwrap();
         assert_eq!(
             (seg.encoding.as_str(), seg.width, seg.height),
