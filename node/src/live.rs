@@ -232,25 +232,21 @@ impl DdsSink {
 impl Sink for &DdsSink {
     type Error = String;
     fn send(&mut self, output: Output, msg: OutputMessage, _log_ns: u64) -> Result<(), String> {
-        let sent = match (&self.publishers[output as usize], msg) {
-            (AnyPublisher::Image(p), OutputMessage::Image(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
-            }
+        fn e(e: impl std::fmt::Debug) -> String {
+            format!("{e:?}")
+        }
+        match (&self.publishers[output as usize], msg) {
+            (AnyPublisher::Image(p), OutputMessage::Image(m)) => p.publish(m).map_err(e),
             (AnyPublisher::PoseStamped(p), OutputMessage::PoseStamped(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
+                p.publish(m).map_err(e)
             }
-            (AnyPublisher::Odometry(p), OutputMessage::Odometry(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
-            }
-            (AnyPublisher::TFMessage(p), OutputMessage::TFMessage(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
-            }
+            (AnyPublisher::Odometry(p), OutputMessage::Odometry(m)) => p.publish(m).map_err(e),
+            (AnyPublisher::TFMessage(p), OutputMessage::TFMessage(m)) => p.publish(m).map_err(e),
             (AnyPublisher::DiagnosticArray(p), OutputMessage::DiagnosticArray(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
+                p.publish(m).map_err(e)
             }
             _ => Err(format!("{}: a message of another type", output.spec().name)),
-        };
-        sent
+        }
     }
 }
 

@@ -228,6 +228,9 @@ impl FromIterator<Output> for OutputSet {
 }
 
 /// A message of one of the outputs.
+// Each is made, moved to its sink and dropped at once: no collection holds many of them,
+// so the size of the largest variant (Odometry's covariances) costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum OutputMessage {
     Image(Image),

@@ -130,6 +130,12 @@ pub fn start_node(
     Ok(node)
 }
 
+/// The DDS type name of message type `T` (`sensor_msgs::msg::dds_::Image_`, from its
+/// package and name).
+pub fn type_name<T: RosMessage>() -> MessageTypeName {
+    MessageTypeName::new(T::PACKAGE, T::NAME)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -184,10 +190,4 @@ mod tests {
         ));
         assert!(env(&[("ROS_AUTOMATIC_DISCOVERY_RANGE", "everywhere")]).is_err());
     }
-}
-
-/// The DDS type name of message type `T` (`sensor_msgs::msg::dds_::Image_`, from its
-/// package and name).
-pub fn type_name<T: RosMessage>() -> MessageTypeName {
-    MessageTypeName::new(T::PACKAGE, T::NAME)
 }
