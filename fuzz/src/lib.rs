@@ -1,12 +1,11 @@
 //! Helpers shared by the fuzz targets, and the node's parameters.
 
-/// scenefilter-node's parameters (node/src/params.rs), compiled from their source file:
-/// scenefilter-node pulls burn and ros2-client. The file names the Rerun sink as
-/// `crate::viz::RerunSink`, here scenefilter-viz without its `rerun` feature.
-#[path = "../../node/src/params.rs"]
+/// scenefilter-node's parameters (the folder node/src/params/), compiled from their source
+/// files: scenefilter-node pulls burn and ros2-client. They name one type outside the
+/// folder, `scenefilter_viz::RerunSink`, from scenefilter-viz without its `rerun` feature.
+#[path = "../../node/src/params/mod.rs"]
 #[allow(dead_code, unused_imports, clippy::all)]
 pub mod params;
-use scenefilter_viz as viz;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;

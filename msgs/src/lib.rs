@@ -19,9 +19,9 @@ pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod tf2_msgs;
 
-mod message;
 mod message_types;
+mod ros_message;
 mod schema;
 
 pub use cdr::{from_cdr, to_cdr, CdrError};
-pub use message::RosMessage;
+pub use ros_message::RosMessage;

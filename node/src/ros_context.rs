@@ -10,7 +10,8 @@
 
 use std::net::Ipv4Addr;
 
-use ros2_client::{Context, Node, NodeName, NodeOptions};
+use ros2_client::{Context, MessageTypeName, Node, NodeName, NodeOptions};
+use scenefilter_msgs::RosMessage;
 
 /// Opting out of scenefilter's localhost-only default.
 pub const ALLOW_NETWORK_VAR: &str = "SCENEFILTER_ALLOW_NETWORK";
@@ -127,6 +128,12 @@ pub fn start_node(
     let spinner = node.spinner().map_err(|e| node_error(format!("{e:?}")))?;
     tokio::spawn(spinner.spin());
     Ok(node)
+}
+
+/// The DDS type name of message type `T` (`sensor_msgs::msg::dds_::Image_`, from its
+/// package and name).
+pub fn type_name<T: RosMessage>() -> MessageTypeName {
+    MessageTypeName::new(T::PACKAGE, T::NAME)
 }
 
 #[cfg(test)]

@@ -1,5 +1,4 @@
-//! The trait every message type of this crate implements: its ROS name and its `.msg`
-//! definition.
+//! The trait every message type of the crate implements.
 
 /// A ROS 2 message type: its name as ROS spells it and its `.msg` definition.
 pub trait RosMessage: serde::Serialize + serde::de::DeserializeOwned {
