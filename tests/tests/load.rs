@@ -47,7 +47,7 @@ fn flood(test: &str, domain: u16, secs: u64) {
     if !in_private_netns(test) {
         return;
     }
-    // The seed-sized network at 64x128 on one compute thread: a node that is slow enough
+    // The `seed`-configuration network at 64x128 on one compute thread: a node that is slow enough
     // (tens of frames a second) for a 3x flood to be cheap to publish on 2 cores.
     let (w, h) = (128, 64);
     let cmd = node_command_at(
