@@ -1,34 +1,64 @@
-//! The compute backend, chosen at build time by cargo feature, and the bridge between plain
-//! `Vec<f32>` buffers and burn tensors, so other crates need not know burn's API.
+//! The default compute device and the bridge between plain `Vec<f32>` buffers and burn
+//! tensors, so other crates need not know burn's API.
 //!
-//! Priority when several features are on: `cuda`, `wgpu`, `flex`, `ndarray`. `flex` is the
-//! default (it measured fastest on the CPUs here, see `model/README.md`).
+//! The default device is the CPU (burn-flex; burn-ndarray in a build with only that feature):
+//! the GPU features (`wgpu`, `cuda`) only make those backends available, chosen at run time
+//! with [`crate::device::BackendKind`]. A build with no CPU backend falls back to CUDA, then
+//! wgpu. `flex` is the default feature (it measured fastest on the CPUs here, see
+//! `model/NETWORK.md`).
 
 use burn::prelude::*;
 
 use crate::error::{ModelError, Result};
 
-/// The device the crate runs on by default: the backend selected by cargo feature.
-pub fn default_device() -> Device {
-    #[cfg(feature = "cuda")]
-    {
-        Device::cuda(0)
-    }
-    #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
-    {
-        Device::wgpu(Default::default())
-    }
-    #[cfg(all(feature = "flex", not(any(feature = "cuda", feature = "wgpu"))))]
+/// The CPU device: burn-flex, or burn-ndarray in a build without `flex`.
+pub fn cpu_device() -> Device {
+    #[cfg(feature = "flex")]
     {
         Device::flex()
     }
-    #[cfg(all(
-        feature = "ndarray",
-        not(any(feature = "cuda", feature = "wgpu", feature = "flex"))
-    ))]
+    #[cfg(all(feature = "ndarray", not(feature = "flex")))]
     #[allow(deprecated)] // burn-ndarray is kept available as the design names it
     {
         Device::ndarray()
+    }
+    #[cfg(not(any(feature = "flex", feature = "ndarray")))]
+    {
+        default_device()
+    }
+}
+
+/// The CPU backend's name with its build details (`flex+x86-v4`, `flex`, `ndarray`).
+pub fn cpu_backend_name() -> &'static str {
+    if cfg!(feature = "flex") {
+        if cfg!(feature = "x86-v4") {
+            "flex+x86-v4"
+        } else {
+            "flex"
+        }
+    } else if cfg!(feature = "ndarray") {
+        "ndarray"
+    } else {
+        "none"
+    }
+}
+
+/// The device the crate runs on by default: the CPU where one is built in.
+pub fn default_device() -> Device {
+    #[cfg(any(feature = "flex", feature = "ndarray"))]
+    {
+        cpu_device()
+    }
+    #[cfg(all(feature = "cuda", not(any(feature = "flex", feature = "ndarray"))))]
+    {
+        Device::cuda(0)
+    }
+    #[cfg(all(
+        feature = "wgpu",
+        not(any(feature = "cuda", feature = "flex", feature = "ndarray"))
+    ))]
+    {
+        Device::wgpu(Default::default())
     }
     #[cfg(not(any(
         feature = "cuda",
@@ -41,20 +71,14 @@ pub fn default_device() -> Device {
     }
 }
 
-/// The name of the default backend, for benchmark output and logs.
+/// The name of the default device's backend, for benchmark output and logs.
 pub fn backend_name() -> &'static str {
-    if cfg!(feature = "cuda") {
+    if cfg!(any(feature = "flex", feature = "ndarray")) {
+        cpu_backend_name()
+    } else if cfg!(feature = "cuda") {
         "cuda"
     } else if cfg!(feature = "wgpu") {
         "wgpu"
-    } else if cfg!(feature = "flex") {
-        if cfg!(feature = "x86-v4") {
-            "flex+x86-v4"
-        } else {
-            "flex"
-        }
-    } else if cfg!(feature = "ndarray") {
-        "ndarray"
     } else {
         "default"
     }

@@ -63,6 +63,9 @@ pub enum ModelError {
         /// What did not fit, naming the tensor.
         reason: String,
     },
+    /// The compute backend or device asked for cannot be used (names the backend).
+    #[error(transparent)]
+    Backend(#[from] crate::device::BackendError),
 }
 
 /// Result alias of the model crate.
