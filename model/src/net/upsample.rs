@@ -42,10 +42,53 @@ impl Upsample2x {
             Some(conv) => conv.forward(x),
             None => {
                 let [_, _, h, w] = x.dims();
-                resize_bilinear(x, [2 * h, 2 * w])
+                if autodiff_off_cpu(&x) {
+                    bilinear_2x_by_ops(x)
+                } else {
+                    resize_bilinear(x, [2 * h, 2 * w])
+                }
             }
         }
     }
+}
+
+/// Whether `x` is on an autodiff device other than the CPU: burn-cubecl 0.22.1 (wgpu, CUDA)
+/// has no bilinear interpolate backward ("Bilinear interpolation backward is not supported by
+/// JIT backend"), so training there takes [`bilinear_2x_by_ops`].
+fn autodiff_off_cpu(x: &Tensor<4>) -> bool {
+    let device = x.device();
+    device.is_autodiff() && device.without_autodiff() != crate::backend::cpu_device()
+}
+
+/// The x2 bilinear upsample with half-pixel centres from slices, sums and a reshape, which
+/// every backend differentiates: output `2i` is `0.75 x[i] + 0.25 x[i-1]`, output `2i+1` is
+/// `0.75 x[i] + 0.25 x[i+1]`, the edges replicated (as PyTorch's `align_corners=False`).
+fn bilinear_2x_by_ops(x: Tensor<4>) -> Tensor<4> {
+    double_axis(double_axis(x, 2), 3)
+}
+
+fn double_axis(x: Tensor<4>, dim: usize) -> Tensor<4> {
+    let dims = x.dims();
+    let n = dims[dim];
+    let mut out = dims;
+    out[dim] = 2 * n;
+    if n == 1 {
+        return Tensor::cat(vec![x.clone(), x], dim);
+    }
+    let prev = Tensor::cat(
+        vec![x.clone().narrow(dim, 0, 1), x.clone().narrow(dim, 0, n - 1)],
+        dim,
+    );
+    let next = Tensor::cat(
+        vec![
+            x.clone().narrow(dim, 1, n - 1),
+            x.clone().narrow(dim, n - 1, 1),
+        ],
+        dim,
+    );
+    let even = x.clone().mul_scalar(0.75) + prev.mul_scalar(0.25);
+    let odd = x.mul_scalar(0.75) + next.mul_scalar(0.25);
+    Tensor::stack::<5>(vec![even, odd], dim + 1).reshape(out)
 }
 
 /// Bilinear resize of `[N,C,h,w]` to `size` with half-pixel centres (PyTorch
@@ -67,6 +110,18 @@ mod tests {
             let up = Upsample2x::new(mode, 3, &device);
             let y = up.forward(Tensor::zeros([1, 3, 4, 5], &device));
             assert_eq!(y.dims(), [1, 3, 8, 10], "{mode:?}");
+        }
+    }
+
+    #[test]
+    fn the_upsample_by_ops_equals_interpolate() {
+        let device = crate::backend::default_device();
+        for [h, w] in [[1, 1], [3, 5], [8, 16]] {
+            let x = Tensor::<4>::random([2, 3, h, w], burn::tensor::Distribution::Default, &device);
+            let a = resize_bilinear(x.clone(), [2 * h, 2 * w]);
+            let b = bilinear_2x_by_ops(x);
+            let d = (a - b).abs().max().into_scalar::<f32>();
+            assert!(d < 1e-6, "{h}x{w}: {d}");
         }
     }
 
