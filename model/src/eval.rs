@@ -524,6 +524,8 @@ pub struct EvalOptions {
     /// Where the Rerun log of the streamed first sequence goes (off by default): images,
     /// segmentation and depth (predicted and true), both trajectories, per-frame metrics.
     pub rerun: crate::viz::RerunSink,
+    /// The compute backend the network runs on (burn's forward; the CPU by default).
+    pub backend: crate::device::BackendKind,
 }
 
 impl EvalOptions {
@@ -552,6 +554,7 @@ impl EvalOptions {
             workers: 2,
             grid_clip: 0,
             rerun: crate::viz::RerunSink::Off,
+            backend: crate::device::BackendKind::Cpu,
         }
     }
 }
@@ -634,7 +637,10 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
             reason: crate::viz::VizError::NotBuilt.to_string(),
         });
     }
-    let device = crate::backend::default_device();
+    let device = options
+        .backend
+        .device()
+        .map_err(crate::error::ModelError::from)?;
     if !options.weights.is_file() {
         return Err(io_error(
             &options.weights,
@@ -810,7 +816,7 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
         width,
         clip_frames: frames,
         corrupted: options.corrupted,
-        backend: crate::backend::backend_name().into(),
+        backend: options.backend.describe(),
         seconds: started.elapsed().as_secs_f64(),
         depth_eval_range_m: [DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M],
         baseline_stats: stats,

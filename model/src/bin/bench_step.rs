@@ -9,6 +9,13 @@
 //! `ms_per_train_step` is the fast one. Peak RSS covers the whole process: measure one path
 //! alone (`--fast-only`) for its memory.
 //!
+//! `--backend wgpu|cuda` (a build with that feature) runs burn's path on that device instead
+//! (the fast paths are CPU-only): the streaming step from weights made on the CPU, then two
+//! steps of the same input on the CPU and the device, whose largest absolute output difference
+//! (pose, depth, logits) the JSON reports as `max_abs_diff_vs_cpu`; with `--train`, burn
+//! autodiff steps on the device, then the same steps on the CPU (unless `--no-cpu-check`), the
+//! largest relative loss difference as `max_rel_loss_diff_vs_cpu`.
+//!
 //! Run: `cargo run --release -p scenefilter-model --bin bench_step [-- --train]`.
 
 use std::time::Instant;
@@ -19,7 +26,9 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use clap::Parser;
+use scenefilter_model::agreement::{max_rel_loss_diff, step_agreement, to_device, train_losses};
 use scenefilter_model::backend::{backend_name, default_device};
+use scenefilter_model::device::BackendKind;
 use scenefilter_model::loss::{LossConfig, Targets};
 use scenefilter_model::net::fast_train::{FastTrainer, TrainClip};
 use scenefilter_model::net::{FastSceneFilter, FastState, SceneFilterConfig, State, UpsampleMode};
@@ -57,6 +66,12 @@ struct Args {
     /// Time only the fast CPU path (skip the burn step, e.g. for profiling).
     #[arg(long, conflicts_with = "burn_only")]
     fast_only: bool,
+    /// Compute backend: cpu (default), wgpu or cuda (burn's path; built with that feature).
+    #[arg(long, default_value = "cpu")]
+    backend: BackendKind,
+    /// With a GPU backend and --train: skip the CPU run of the same steps (the loss check).
+    #[arg(long)]
+    no_cpu_check: bool,
 }
 
 fn peak_rss_mb() -> f64 {
@@ -90,6 +105,23 @@ fn main() -> Result<()> {
         config = config.with_upsample(UpsampleMode::TransposedConv);
     }
     let classes = config.num_classes();
+    if !args.backend.is_cpu() {
+        ensure!(
+            !args.fast_only,
+            "--fast-only runs the fast CPU path, which a {} backend does not have (it runs \
+             burn's step)",
+            args.backend
+        );
+        let device = args
+            .backend
+            .device()
+            .with_context(|| format!("opening the {} device", args.backend))?;
+        return if args.train {
+            gpu_train(&args, config, &device)
+        } else {
+            gpu_step(&args, config, &device)
+        };
+    }
     let device = default_device();
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
     println!(
@@ -280,5 +312,194 @@ fn main() -> Result<()> {
             })
         );
     }
+    Ok(())
+}
+
+/// A random clip `[1,T,3,H,W]` / `[1,T,2,H,W]` with random targets, on `device`.
+fn random_clip(
+    t: usize,
+    h: usize,
+    w: usize,
+    classes: usize,
+    device: &Device,
+) -> (Tensor<5>, Tensor<5>, Targets) {
+    let frames = Tensor::<5>::random([1, t, 3, h, w], Distribution::Uniform(0.0, 1.0), device);
+    let flows = Tensor::<5>::random([1, t, 2, h, w], Distribution::Uniform(-2.0, 2.0), device);
+    let targets = Targets {
+        segmentation: Tensor::<4>::random(
+            [1, t, h, w],
+            Distribution::Uniform(0.0, classes as f64),
+            device,
+        )
+        .int(),
+        depth: Tensor::random([1, t, 1, h, w], Distribution::Uniform(1.0, 100.0), device),
+        pose: Tensor::random([1, t, 6], Distribution::Uniform(-0.1, 0.1), device),
+    };
+    (frames, flows, targets)
+}
+
+/// burn's streaming step on a GPU `device`, from weights made on the CPU; then two steps of
+/// the same input on both, for `max_abs_diff_vs_cpu`.
+fn gpu_step(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<()> {
+    let (h, w) = (args.height, args.width);
+    let backend = args.backend;
+    println!("backend {backend} | {h}x{w} | step | device {device:?}");
+    let cpu = BackendKind::Cpu.device()?;
+    let model = config.init(&cpu).context("building the network")?;
+    let params = model.num_params();
+    let iters = args.iters.unwrap_or(30);
+    ensure!(iters >= 1, "--iters must be at least 1");
+    let frame = Tensor::<4>::random([1, 3, h, w], Distribution::Uniform(0.0, 1.0), &cpu);
+    let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-2.0, 2.0), &cpu);
+    let on_device = model.clone().to_device(device);
+    let (frame_d, flow_d) = (
+        to_device(frame.clone(), device),
+        to_device(flow.clone(), device),
+    );
+    let mut state = State::new();
+    let mut times = Vec::with_capacity(iters);
+    for i in 0..args.warmup + iters {
+        let start = Instant::now();
+        let out = on_device.step(&mut state, frame_d.clone(), flow_d.clone())?;
+        // Reading the outputs back (class ids, depth, pose) is part of a step, and waits for
+        // the device.
+        let plain = out.to_plain();
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        std::hint::black_box(plain);
+        if i == 0 {
+            println!("{backend} step 0 (compiles the kernels): {ms:.0} ms");
+        }
+        if i >= args.warmup {
+            times.push(ms);
+        }
+    }
+    let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+    let ms = median(times);
+    println!(
+        "{backend} burn step: median {ms:.1} ms, min {min:.1} ms over {iters} (after {} warm-up)",
+        args.warmup
+    );
+    let started = Instant::now();
+    let input = (frame, flow);
+    let diffs = step_agreement(&model, device, &[input.clone(), input])?;
+    let max = diffs.iter().map(|d| d.max()).fold(0.0f32, f32::max);
+    println!(
+        "{backend} vs cpu, same weights and input, 2 steps ({:.1} s): {diffs:?}",
+        started.elapsed().as_secs_f64()
+    );
+    let by_output = |f: fn(&scenefilter_model::agreement::StepDiff) -> f32| {
+        diffs.iter().map(f).fold(0.0f32, f32::max)
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "ms_per_frame": ms,
+            "fps": 1000.0 / ms,
+            "params": params,
+            "peak_rss_mb": peak_rss_mb(),
+            "backend": backend.name(),
+            "device": format!("{device:?}"),
+            "path": "burn",
+            "max_abs_diff_vs_cpu": max,
+            "max_abs_diff_vs_cpu_pose": by_output(|d| d.pose),
+            "max_abs_diff_vs_cpu_depth": by_output(|d| d.depth),
+            "max_abs_diff_vs_cpu_logits": by_output(|d| d.segmentation),
+            "height": h,
+            "width": w,
+            "iters": iters,
+            "min_ms": min,
+        })
+    );
+    Ok(())
+}
+
+/// burn autodiff training steps on a GPU `device` (forward, losses, backward, Adam), from
+/// weights and a clip made on the CPU; then the same steps on the CPU for the loss check.
+fn gpu_train(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<()> {
+    let (h, w, t) = (args.height, args.width, args.clip);
+    let backend = args.backend;
+    println!("backend {backend} | {h}x{w} | train, {t} frames | device {device:?}");
+    let cpu = BackendKind::Cpu.device()?;
+    let model = config.init(&cpu).context("building the network")?;
+    let params = model.num_params();
+    let iters = args.iters.unwrap_or(5);
+    ensure!(iters >= 1, "--iters must be at least 1");
+    let (frames, flows, targets) = random_clip(t, h, w, config.num_classes(), &cpu);
+    let loss_config = LossConfig::new();
+    let lr = 3e-4;
+    let ad = device.clone().autodiff();
+    let mut on_device = model.clone().to_device(&ad).train();
+    let (frames_d, flows_d) = (
+        to_device(frames.clone(), &ad),
+        to_device(flows.clone(), &ad),
+    );
+    let targets_d = Targets {
+        segmentation: Tensor::from_data(targets.segmentation.clone().into_data(), &ad),
+        depth: to_device(targets.depth.clone(), &ad),
+        pose: to_device(targets.pose.clone(), &ad),
+    };
+    let mut optimizer = AdamConfig::new().init();
+    let warmup = args.warmup.min(1);
+    let (mut times, mut values) = (Vec::with_capacity(iters), Vec::new());
+    for i in 0..warmup + iters {
+        let start = Instant::now();
+        let out = on_device.forward_sequence(frames_d.clone(), flows_d.clone())?;
+        let losses = loss_config.compute(&out, &targets_d)?;
+        let grads = GradientsParams::from_grads(losses.total.backward(), &on_device);
+        on_device = optimizer.step(lr, on_device, grads);
+        // Reading the losses back waits for the device.
+        let v = losses.values();
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "{backend} burn train step {i}: {ms:.0} ms (loss {:.4})",
+            v.total
+        );
+        values.push(v);
+        if i >= warmup {
+            times.push(ms);
+        }
+    }
+    let ms = median(times);
+    let rel = if args.no_cpu_check {
+        None
+    } else {
+        let started = Instant::now();
+        let on_cpu = train_losses(
+            &model,
+            &cpu,
+            &frames,
+            &flows,
+            &targets,
+            &loss_config,
+            warmup + iters,
+            lr,
+        )?;
+        let rel = max_rel_loss_diff(&values, &on_cpu);
+        println!(
+            "the same {} steps on the CPU ({:.1} s): losses {:?}; max relative difference {rel:.2e}",
+            on_cpu.len(),
+            started.elapsed().as_secs_f64(),
+            on_cpu.iter().map(|v| v.total).collect::<Vec<_>>()
+        );
+        Some(rel)
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "ms_per_train_step": ms,
+            "path": "burn",
+            "burn_ms_per_train_step": ms,
+            "max_rel_loss_diff_vs_cpu": rel,
+            "losses": values.iter().map(|v| v.total).collect::<Vec<_>>(),
+            "clip_frames": t,
+            "params": params,
+            "peak_rss_mb": peak_rss_mb(),
+            "backend": backend.name(),
+            "device": format!("{device:?}"),
+            "height": h,
+            "width": w,
+            "iters": iters,
+        })
+    );
     Ok(())
 }

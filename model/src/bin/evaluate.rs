@@ -70,6 +70,9 @@ struct Cli {
     /// Rerun log of the first sequence: off, save:PATH.rrd, connect or connect:URL.
     #[arg(long, default_value = "off", value_name = "SINK")]
     rerun: scenefilter_model::viz::RerunSink,
+    /// Compute backend: cpu (default), wgpu or cuda (a build with that feature).
+    #[arg(long, default_value = "cpu")]
+    backend: scenefilter_model::device::BackendKind,
 }
 
 fn main() -> Result<()> {
@@ -101,6 +104,7 @@ fn main() -> Result<()> {
         workers: cli.workers,
         grid_clip: cli.grid_clip,
         rerun: cli.rerun.clone(),
+        backend: cli.backend,
         ..EvalOptions::new(&cli.data, split, &weights, &cli.out)
     };
     let bar = indicatif::ProgressBar::new(0);

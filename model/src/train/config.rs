@@ -153,8 +153,9 @@ pub struct TrainConfig {
     /// Seed of the weight initialisation, the data order and the corruptions.
     #[serde(default)]
     pub seed: u64,
-    /// Compute backend: `default` or the name of the backend compiled in (see
-    /// [`crate::backend::backend_name`]); backends are chosen at build time by cargo feature.
+    /// Compute backend: `cpu` (also `default`, `flex`), `wgpu` or `cuda`, parsed by
+    /// [`crate::device::BackendKind`]; a GPU backend needs a build with its feature and trains
+    /// with the burn step (`fast_step: false`; the fast step is CPU-only).
     #[serde(default = "default_backend")]
     pub backend: String,
     /// The network.
@@ -267,6 +268,16 @@ impl TrainConfig {
         })
     }
 
+    /// The compute backend named by `backend`.
+    pub fn backend_kind(&self) -> Result<crate::device::BackendKind> {
+        self.backend
+            .parse()
+            .map_err(|e: crate::device::BackendError| TrainError::Config {
+                field: "backend".into(),
+                reason: e.to_string(),
+            })
+    }
+
     /// Checks the values, naming the first field that is not usable.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, reason: String| {
@@ -313,14 +324,24 @@ impl TrainConfig {
                 "finetune starts from a pretrain run's weights: give --init PATH".into(),
             );
         }
-        if self.backend != "default" && self.backend != crate::backend::backend_name() {
+        let backend = self.backend_kind()?;
+        if !backend.is_built() {
             return bad(
                 "backend",
                 format!(
-                    "{:?} is not compiled in; this build has {:?} (backends are cargo features: \
-                     --features flex|ndarray|wgpu|cuda)",
-                    self.backend,
-                    crate::backend::backend_name()
+                    "{backend} is not compiled in (this build has {}): rebuild with --features {}",
+                    crate::device::BackendKind::built_names(),
+                    backend.feature()
+                ),
+            );
+        }
+        if !backend.is_cpu() && self.fast_step {
+            return bad(
+                "fast_step",
+                format!(
+                    "the fast training step runs on the CPU only; backend {backend} trains with \
+                     the burn step: set \"fast_step\": false (on the command line --backend \
+                     {backend} implies --burn-step)"
                 ),
             );
         }
@@ -373,7 +394,8 @@ pub struct TrainArgs {
     pub width: Option<usize>,
     #[arg(long)]
     pub seed: Option<u64>,
-    /// `default` or the backend compiled in.
+    /// Compute backend: cpu (default), wgpu or cuda (a build with that feature); a GPU
+    /// backend implies --burn-step.
     #[arg(long)]
     pub backend: Option<String>,
     /// Network sizes.
@@ -428,6 +450,16 @@ impl TrainArgs {
             checkpoint_every,
             workers
         );
+        // The fast step is CPU-only: a GPU backend named here trains with the burn step.
+        if let Some(Ok(kind)) = self
+            .backend
+            .as_deref()
+            .map(str::parse::<crate::device::BackendKind>)
+        {
+            if !kind.is_cpu() {
+                base.fast_step = false;
+            }
+        }
         if self.max_train_clips.is_some() {
             base.max_train_clips = self.max_train_clips;
         }
@@ -504,5 +536,44 @@ mod tests {
         let err = c.validate().unwrap_err().to_string();
         assert!(err.contains("backend"), "{err}");
         SceneFilterConfig::small(22).validate().unwrap();
+    }
+
+    #[test]
+    fn a_gpu_backend_trains_with_the_burn_step() {
+        use crate::device::BackendKind;
+        // The CPU names of older configs still parse.
+        for name in ["default", "cpu", "flex+x86-v4"] {
+            let mut c = TrainConfig::new(Regime::E2e, "/d");
+            c.backend = name.into();
+            c.validate().unwrap();
+            assert!(c.fast_step);
+        }
+        for kind in [BackendKind::Wgpu, BackendKind::Cuda] {
+            // --backend on the command line implies the burn step ...
+            let args = TrainArgs {
+                backend: Some(kind.name().into()),
+                ..TrainArgs::default()
+            };
+            let c = args.apply(TrainConfig::new(Regime::E2e, "/d")).unwrap();
+            assert!(!c.fast_step, "{kind}");
+            let err = c.validate().map(|_| ()).map_err(|e| e.to_string());
+            if kind.is_built() {
+                assert_eq!(err, Ok(()));
+                // ... a config file asking for the fast step on a GPU is refused, naming it.
+                let mut fast = c.clone();
+                fast.fast_step = true;
+                let err = fast.validate().unwrap_err().to_string();
+                assert!(
+                    err.contains("fast_step") && err.contains("CPU only"),
+                    "{err}"
+                );
+            } else {
+                let err = err.unwrap_err();
+                assert!(
+                    err.contains("backend") && err.contains(&format!("--features {kind}")),
+                    "{err}"
+                );
+            }
+        }
     }
 }

@@ -100,7 +100,7 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     // Everything that can fail on input is checked before the first file is written.
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = crate::backend::default_device().autodiff();
+    let device = open_device(&config)?;
     device.seed(config.seed);
     let model = match &config.init_from {
         Some(path) => crate::weights::load_with_config(&config.model_config(), path, &device)?,
@@ -135,7 +135,7 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
     config.validate()?;
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = crate::backend::default_device().autodiff();
+    let device = open_device(&config)?;
     let dir = checkpoint::latest(run)?;
     let loaded = checkpoint::load(&dir, &config, &device)?;
     let state = loaded.state;
@@ -166,6 +166,14 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         &device,
         control,
     )
+}
+
+/// The autodiff device of `config.backend` (the CPU by default).
+fn open_device(config: &TrainConfig) -> Result<Device> {
+    let kind = config.backend_kind()?;
+    let device = kind.device().map_err(crate::error::ModelError::from)?;
+    tracing::info!("backend {}: {device:?}", kind.describe());
+    Ok(device.autodiff())
 }
 
 fn progress_bar(control: &RunControl, len: u64, epoch: usize, epochs: usize) -> ProgressBar {
@@ -457,7 +465,7 @@ fn train_loop(
         // Validation.
         let started = Instant::now();
         let valid_model = model.valid();
-        let plain = crate::backend::default_device();
+        let plain = device.clone().without_autodiff();
         let val = run_model(
             &valid_model,
             validation.clone(),
