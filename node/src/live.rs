@@ -269,7 +269,7 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     let (model, model_config) = load_model(&params)?;
     tracing::info!(
         "network ready ({} backend, {} classes, input {}x{}) in {:.1} s",
-        scenefilter_model::backend::backend_name(),
+        params.backend.describe(),
         model_config.num_classes(),
         params.input_width,
         params.input_height,

@@ -116,8 +116,8 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("weights", Str(String::new()), false, "weights file (.bpk, config beside it); empty: $SCENEFILTER_WEIGHTS, else the shipped model/weights/scenefilter_default.bpk"),
         spec("random_weights", Bool(false), false, "run a freshly initialised network instead of loading weights (tests, benchmarks)"),
         spec("random_config", s("tiny"), false, "network for random_weights: tiny | seed"),
-        spec("backend", s("default"), false, "compute backend; only the one compiled in (see --help) is available"),
-        spec("inference", s("fast"), false, "network step: fast (plain-Rust CPU kernels, BatchNorm folded; skips the decoders nobody subscribes to) | burn (burn's SceneFilter::step on the backend)"),
+        spec("backend", s("default"), false, "compute backend: default (= cpu) | cpu | wgpu | cuda (GPU backends need a build with that feature of scenefilter-model, see --help, and imply inference:=burn)"),
+        spec("inference", s("fast"), false, "network step: fast (plain-Rust CPU kernels, BatchNorm folded; skips the decoders nobody subscribes to) | burn (burn's SceneFilter::step on the backend; what a GPU backend runs)"),
         spec("threads", Int(0), false, "compute threads for the CPU backend (0: all cores)"),
         spec("input_width", Int(0), false, "model input width (frames are resized to it); 0: the width the weights were trained at (WEIGHTS.train.json beside them), else 512"),
         spec("input_height", Int(0), false, "model input height; 0: the height the weights were trained at, else 256"),
@@ -561,8 +561,8 @@ impl CommandLine {
         NodeParams::from_set(&self.params)
     }
 
-    /// The `--help` text: usage, the parameter table and `compiled_backend` (the burn
-    /// backend this binary was built with).
+    /// The `--help` text: usage, the parameter table and `compiled_backend` (the compute
+    /// backends this binary was built with).
     pub fn help_text(compiled_backend: &str) -> String {
         let mut s = String::from(
             "perception_node: streaming segmentation, depth and odometry for ROS 2\n\n\
@@ -584,7 +584,9 @@ impl CommandLine {
                 if p.runtime { " [runtime]" } else { "" }
             ));
         }
-        s.push_str(&format!("\ncompiled backend: {compiled_backend}\n"));
+        s.push_str(&format!(
+            "\ncompiled backends: {compiled_backend} (default: cpu)\n"
+        ));
         s
     }
 }
@@ -656,7 +658,7 @@ pub enum OutputSize {
 pub enum Inference {
     /// `scenefilter_model::net::FastSceneFilter`: plain-Rust CPU kernels.
     Fast,
-    /// burn's `SceneFilter::step` on the compiled backend.
+    /// burn's `SceneFilter::step` on the chosen backend.
     Burn,
 }
 
@@ -702,7 +704,8 @@ pub enum WeightsSource {
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeParams {
     pub weights: WeightsSource,
-    pub backend: String,
+    /// The compute backend (`backend`); a GPU one makes `inference` burn.
+    pub backend: scenefilter_model::device::BackendKind,
     pub inference: Inference,
     pub threads: usize,
     pub input_width: usize,
@@ -870,10 +873,18 @@ impl NodeParams {
                 format!("{max_pixels} is not >= 1"),
             ));
         }
+        let backend: scenefilter_model::device::BackendKind =
+            p.str("backend")
+                .parse()
+                .map_err(|e: scenefilter_model::device::BackendError| {
+                    invalid("backend", e.to_string())
+                })?;
         Ok(NodeParams {
             weights,
-            backend: p.str("backend"),
+            backend,
             inference: match p.str("inference").as_str() {
+                // The fast path is CPU-only: a GPU backend runs burn's step.
+                _ if !backend.is_cpu() => Inference::Burn,
                 "fast" => Inference::Fast,
                 "burn" => Inference::Burn,
                 other => {

@@ -215,11 +215,8 @@ pub enum ModelSetupError {
     },
     #[error("random network: {0}")]
     Init(ModelError),
-    #[error("parameter `backend`: `{requested}` is not available; this build has `{compiled}`")]
-    Backend {
-        requested: String,
-        compiled: &'static str,
-    },
+    #[error("parameter `backend`: {0}")]
+    Backend(scenefilter_model::device::BackendError),
     #[error(
         "parameters `input_width`/`input_height`: {width}x{height} must be multiples of the \
          network's downsampling {factor}"
@@ -231,16 +228,9 @@ pub enum ModelSetupError {
     },
 }
 
-/// Builds the network the parameters name, on the default device.
+/// Builds the network the parameters name, on the device of `backend` (the CPU by default).
 pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), ModelSetupError> {
-    let compiled = scenefilter_model::backend::backend_name();
-    if p.backend != "default" && p.backend != compiled {
-        return Err(ModelSetupError::Backend {
-            requested: p.backend.clone(),
-            compiled,
-        });
-    }
-    let device = scenefilter_model::backend::default_device();
+    let device = p.backend.device().map_err(ModelSetupError::Backend)?;
     let (model, config) = match &p.weights {
         WeightsSource::Random(which) => {
             let config = if which == "seed" {
@@ -341,8 +331,12 @@ impl Engine {
                 state: FastState::new(),
             },
             Inference::Burn => Engine::Burn {
+                // The device the model was loaded on (`backend`).
+                device: burn::module::Module::devices(&model)
+                    .into_iter()
+                    .next()
+                    .unwrap_or_else(scenefilter_model::backend::default_device),
                 model: Box::new(model),
-                device: scenefilter_model::backend::default_device(),
                 state: Box::new(State::new()),
             },
         }

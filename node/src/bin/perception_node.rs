@@ -25,7 +25,7 @@ fn run() -> anyhow::Result<()> {
     if cl.help {
         print!(
             "{}",
-            CommandLine::help_text(scenefilter_model::backend::backend_name())
+            CommandLine::help_text(&scenefilter_model::device::BackendKind::built_names())
         );
         return Ok(());
     }
