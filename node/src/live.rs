@@ -471,7 +471,7 @@ fn load_pipeline(params: &NodeParams) -> anyhow::Result<Pipeline> {
     let (model, model_config) = load_model(params)?;
     tracing::info!(
         "network ready ({} backend, {} classes, input {}x{}) in {:.1} s",
-        scenefilter_net::backend::backend_name(),
+        crate::pipeline::backend_kind(params.backend).describe(),
         model_config.num_classes(),
         params.input_width,
         params.input_height,

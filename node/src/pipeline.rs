@@ -24,10 +24,13 @@ use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_net::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
+use scenefilter_net::device::BackendKind;
 use scenefilter_net::error::ModelError;
 use scenefilter_net::{FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State};
 
-use crate::params::{Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource};
+use crate::params::{
+    Backend, Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource,
+};
 
 /// Camera encodings the node accepts.
 pub const CAMERA_ENCODINGS: [&str; 4] = ["rgb8", "bgr8", "rgba8", "bgra8"];
@@ -215,11 +218,8 @@ pub enum ModelSetupError {
     },
     #[error("random network: {0}")]
     Init(ModelError),
-    #[error("parameter `backend`: `{requested}` is not available; this build has `{compiled}`")]
-    Backend {
-        requested: String,
-        compiled: &'static str,
-    },
+    #[error("parameter `backend`: {0}")]
+    Backend(scenefilter_net::device::BackendError),
     #[error(
         "parameters `input_width`/`input_height`: {width}x{height} must be multiples of the \
          network's downsampling {factor}"
@@ -231,16 +231,20 @@ pub enum ModelSetupError {
     },
 }
 
-/// Builds the network the parameters name, on the default device.
-pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), ModelSetupError> {
-    let compiled = scenefilter_net::backend::backend_name();
-    if p.backend != "default" && p.backend != compiled {
-        return Err(ModelSetupError::Backend {
-            requested: p.backend.clone(),
-            compiled,
-        });
+/// The network crate's name for the `backend` parameter.
+pub fn backend_kind(backend: Backend) -> BackendKind {
+    match backend {
+        Backend::Cpu => BackendKind::Cpu,
+        Backend::Wgpu => BackendKind::Wgpu,
+        Backend::Cuda => BackendKind::Cuda,
     }
-    let device = scenefilter_net::backend::default_device();
+}
+
+/// Builds the network the parameters name, on the device of `backend` (the CPU by default).
+pub fn load_model(p: &NodeParams) -> Result<(SceneFilter, SceneFilterConfig), ModelSetupError> {
+    let device = backend_kind(p.backend)
+        .device()
+        .map_err(ModelSetupError::Backend)?;
     let (model, config) = match &p.weights {
         WeightsSource::Random(which) => {
             let config = if which == "seed" {
@@ -341,8 +345,12 @@ impl Engine {
                 state: FastState::new(),
             },
             Inference::Burn => Engine::Burn {
+                // The device the model was loaded on (`backend`).
+                device: burn::module::Module::devices(&model)
+                    .into_iter()
+                    .next()
+                    .unwrap_or_else(scenefilter_net::backend::default_device),
                 model: Box::new(model),
-                device: scenefilter_net::backend::default_device(),
                 state: Box::new(State::new()),
             },
         }

@@ -7,7 +7,9 @@
 //! a PyTorch network for CARLA clips (its layer-for-layer twin is `model/benches/pytorch_step.py`);
 //! "the PyTorch original" in comments is that network and its training.
 
+pub mod agreement;
 pub mod backend;
+pub mod device;
 pub mod error;
 pub mod loss;
 pub mod weights;

@@ -100,7 +100,7 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     // Everything that can fail on input is checked before the first file is written.
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = scenefilter_net::backend::default_device().autodiff();
+    let device = open_device(&config)?;
     device.seed(config.seed);
     let model = match &config.init_from {
         Some(path) => {
@@ -137,7 +137,7 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
     config.validate()?;
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = scenefilter_net::backend::default_device().autodiff();
+    let device = open_device(&config)?;
     let dir = checkpoint::latest(run)?;
     let loaded = checkpoint::load(&dir, &config, &device)?;
     let state = loaded.state;
@@ -168,6 +168,16 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         &device,
         control,
     )
+}
+
+/// The autodiff device of `config.backend` (the CPU by default).
+fn open_device(config: &TrainConfig) -> Result<Device> {
+    let kind = config.backend_kind()?;
+    let device = kind
+        .device()
+        .map_err(scenefilter_net::error::ModelError::from)?;
+    tracing::info!("backend {}: {device:?}", kind.describe());
+    Ok(device.autodiff())
 }
 
 fn progress_bar(control: &RunControl, len: u64, epoch: usize, epochs: usize) -> ProgressBar {
@@ -463,7 +473,7 @@ fn train_loop(
         // Validation.
         let started = Instant::now();
         let valid_model = model.valid();
-        let plain = scenefilter_net::backend::default_device();
+        let plain = device.clone().without_autodiff();
         let val = run_model(
             &valid_model,
             validation.clone(),

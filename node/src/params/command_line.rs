@@ -204,8 +204,8 @@ impl CommandLine {
         NodeParams::from_set(&self.params)
     }
 
-    /// The `--help` text: usage, the parameter table and `compiled_backend` (the burn
-    /// backend this binary was built with).
+    /// The `--help` text: usage, the parameter table and `compiled_backend` (the compute
+    /// backends this binary was built with).
     pub fn help_text(compiled_backend: &str) -> String {
         let mut s = String::from(
             "perception_node: streaming segmentation, depth and odometry for ROS 2\n\n\
@@ -227,7 +227,9 @@ impl CommandLine {
                 if p.runtime { " [runtime]" } else { "" }
             ));
         }
-        s.push_str(&format!("\ncompiled backend: {compiled_backend}\n"));
+        s.push_str(&format!(
+            "\ncompiled backends: {compiled_backend} (default: cpu)\n"
+        ));
         s
     }
 }

@@ -30,12 +30,45 @@ pub enum OutputSize {
     Input,
 }
 
+/// Where the network runs (`backend` parameter). The names are those of
+/// `scenefilter_net::device::BackendKind`, which the pipeline opens; the parameters stay free
+/// of burn so that the `params` fuzz target can compile this folder alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// burn-flex and the fast CPU path (`default`, `cpu`, `flex`).
+    Cpu,
+    /// burn's wgpu backend (Vulkan, Metal, DX12; lavapipe on a CPU).
+    Wgpu,
+    /// burn's CUDA backend.
+    Cuda,
+}
+
+impl Backend {
+    fn parse(name: &str) -> Option<Backend> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "default" | "cpu" | "flex" => Some(Backend::Cpu),
+            "wgpu" => Some(Backend::Wgpu),
+            "cuda" => Some(Backend::Cuda),
+            _ => None,
+        }
+    }
+
+    /// The name `scenefilter_net::device::BackendKind` parses.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Cpu => "cpu",
+            Backend::Wgpu => "wgpu",
+            Backend::Cuda => "cuda",
+        }
+    }
+}
+
 /// Which implementation runs the network's streaming step (`inference` parameter).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Inference {
     /// `scenefilter_net::FastSceneFilter`: plain-Rust CPU kernels.
     Fast,
-    /// burn's `SceneFilter::step` on the compiled backend.
+    /// burn's `SceneFilter::step` on the chosen backend.
     Burn,
 }
 
@@ -81,7 +114,8 @@ pub enum WeightsSource {
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeParams {
     pub weights: WeightsSource,
-    pub backend: String,
+    /// The compute backend; a GPU one makes `inference` burn (the fast path is CPU-only).
+    pub backend: Backend,
     pub inference: Inference,
     pub threads: usize,
     pub input_width: usize,
@@ -249,10 +283,17 @@ impl NodeParams {
                 format!("{max_pixels} is not >= 1"),
             ));
         }
+        let backend = Backend::parse(&p.str("backend")).ok_or_else(|| {
+            invalid(
+                "backend",
+                format!("`{}` is not default, cpu, wgpu or cuda", p.str("backend")),
+            )
+        })?;
         Ok(NodeParams {
             weights,
-            backend: p.str("backend"),
+            backend,
             inference: match p.str("inference").as_str() {
+                _ if backend != Backend::Cpu => Inference::Burn,
                 "fast" => Inference::Fast,
                 "burn" => Inference::Burn,
                 other => {

@@ -58,6 +58,8 @@ pub struct EvalOptions {
     /// Where the Rerun log of the streamed first sequence goes (off by default): images,
     /// segmentation and depth (predicted and true), both trajectories, per-frame metrics.
     pub rerun: scenefilter_viz::RerunSink,
+    /// The compute backend the network runs on (burn's forward; the CPU by default).
+    pub backend: scenefilter_net::device::BackendKind,
 }
 
 impl EvalOptions {
@@ -86,6 +88,7 @@ impl EvalOptions {
             workers: 2,
             grid_clip: 0,
             rerun: scenefilter_viz::RerunSink::Off,
+            backend: scenefilter_net::device::BackendKind::Cpu,
         }
     }
 }
@@ -155,7 +158,10 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
             reason: scenefilter_viz::VizError::NotBuilt.to_string(),
         });
     }
-    let device = scenefilter_net::backend::default_device();
+    let device = options
+        .backend
+        .device()
+        .map_err(scenefilter_net::error::ModelError::from)?;
     if !options.weights.is_file() {
         return Err(io_error(
             &options.weights,
@@ -280,7 +286,7 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
         width,
         clip_frames: frames,
         corrupted: options.corrupted,
-        backend: scenefilter_net::backend::backend_name().into(),
+        backend: options.backend.describe(),
         seconds: started.elapsed().as_secs_f64(),
         depth_eval_range_m: [DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M],
         baseline_stats: stats,
