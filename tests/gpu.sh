@@ -49,10 +49,10 @@ sys.exit(0 if value is not None and value <= 1e-3 else 1)
 EOF
 }
 out="$(mktemp -d)"
-target/debug/bench_step --backend wgpu --height 64 --width 128 --iters 5 --warmup 1 \
+"${CARGO_TARGET_DIR:-target}/debug/bench_step" --backend wgpu --height 64 --width 128 --iters 5 --warmup 1 \
     | tee "$out/step.txt"
 check "$out/step.txt" max_abs_diff_vs_cpu
-target/debug/bench_step --backend wgpu --train --height 64 --width 128 --clip 2 --iters 2 \
+"${CARGO_TARGET_DIR:-target}/debug/bench_step" --backend wgpu --train --height 64 --width 128 --clip 2 --iters 2 \
     | tee "$out/train.txt"
 check "$out/train.txt" max_rel_loss_diff_vs_cpu
 rm -rf "$out"

@@ -1,5 +1,5 @@
-//! The default compute device and the bridge between plain `Vec<f32>` buffers and burn
-//! tensors, so other crates need not know burn's API.
+//! The bridge between plain `Vec<f32>` buffers and burn tensors (and, re-exported from
+//! [`crate::device`], the default device), so other crates need not know burn's API.
 //!
 //! The default device is the CPU (burn-flex; burn-ndarray in a build with only that feature):
 //! the GPU features (`wgpu`, `cuda`) only make those backends available, chosen at run time
@@ -11,78 +11,7 @@ use burn::prelude::*;
 
 use crate::error::{ModelError, Result};
 
-/// The CPU device: burn-flex, or burn-ndarray in a build without `flex`.
-pub fn cpu_device() -> Device {
-    #[cfg(feature = "flex")]
-    {
-        Device::flex()
-    }
-    #[cfg(all(feature = "ndarray", not(feature = "flex")))]
-    #[allow(deprecated)] // burn-ndarray is kept available as the design names it
-    {
-        Device::ndarray()
-    }
-    #[cfg(not(any(feature = "flex", feature = "ndarray")))]
-    {
-        default_device()
-    }
-}
-
-/// The CPU backend's name with its build details (`flex+x86-v4`, `flex`, `ndarray`).
-pub fn cpu_backend_name() -> &'static str {
-    if cfg!(feature = "flex") {
-        if cfg!(feature = "x86-v4") {
-            "flex+x86-v4"
-        } else {
-            "flex"
-        }
-    } else if cfg!(feature = "ndarray") {
-        "ndarray"
-    } else {
-        "none"
-    }
-}
-
-/// The device the crate runs on by default: the CPU where one is built in.
-pub fn default_device() -> Device {
-    #[cfg(any(feature = "flex", feature = "ndarray"))]
-    {
-        cpu_device()
-    }
-    #[cfg(all(feature = "cuda", not(any(feature = "flex", feature = "ndarray"))))]
-    {
-        Device::cuda(0)
-    }
-    #[cfg(all(
-        feature = "wgpu",
-        not(any(feature = "cuda", feature = "flex", feature = "ndarray"))
-    ))]
-    {
-        Device::wgpu(Default::default())
-    }
-    #[cfg(not(any(
-        feature = "cuda",
-        feature = "wgpu",
-        feature = "flex",
-        feature = "ndarray"
-    )))]
-    {
-        Device::default()
-    }
-}
-
-/// The name of the default device's backend, for benchmark output and logs.
-pub fn backend_name() -> &'static str {
-    if cfg!(any(feature = "flex", feature = "ndarray")) {
-        cpu_backend_name()
-    } else if cfg!(feature = "cuda") {
-        "cuda"
-    } else if cfg!(feature = "wgpu") {
-        "wgpu"
-    } else {
-        "default"
-    }
-}
+pub use crate::device::{backend_name, cpu_backend_name, cpu_device, default_device};
 
 fn check_len(name: &'static str, len: usize, shape: &[usize]) -> Result<()> {
     let needed: usize = shape.iter().product();

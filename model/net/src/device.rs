@@ -118,7 +118,7 @@ impl BackendKind {
     /// The name with the CPU backend's build details (`flex+x86-v4`), for logs and reports.
     pub fn describe(self) -> String {
         match self {
-            BackendKind::Cpu => crate::backend::cpu_backend_name().to_string(),
+            BackendKind::Cpu => cpu_backend_name().to_string(),
             other => other.name().to_string(),
         }
     }
@@ -151,7 +151,7 @@ impl BackendKind {
                                 .into(),
                     });
                 }
-                Ok(crate::backend::cpu_device())
+                Ok(cpu_device())
             }
             BackendKind::Wgpu => wgpu_device(index),
             BackendKind::Cuda => cuda_device(index),
@@ -360,6 +360,79 @@ fn cuda_device(index: usize) -> Result<Device, BackendError> {
 #[cfg(not(feature = "cuda"))]
 fn cuda_device(_index: usize) -> Result<Device, BackendError> {
     unreachable!("checked by BackendKind::is_built")
+}
+
+/// The CPU device: burn-flex, or burn-ndarray in a build without `flex`.
+pub fn cpu_device() -> Device {
+    #[cfg(feature = "flex")]
+    {
+        Device::flex()
+    }
+    #[cfg(all(feature = "ndarray", not(feature = "flex")))]
+    #[allow(deprecated)] // burn-ndarray is kept available as the design names it
+    {
+        Device::ndarray()
+    }
+    #[cfg(not(any(feature = "flex", feature = "ndarray")))]
+    {
+        default_device()
+    }
+}
+
+/// The CPU backend's name with its build details (`flex+x86-v4`, `flex`, `ndarray`).
+pub fn cpu_backend_name() -> &'static str {
+    if cfg!(feature = "flex") {
+        if cfg!(feature = "x86-v4") {
+            "flex+x86-v4"
+        } else {
+            "flex"
+        }
+    } else if cfg!(feature = "ndarray") {
+        "ndarray"
+    } else {
+        "none"
+    }
+}
+
+/// The device the crate runs on by default: the CPU where one is built in.
+pub fn default_device() -> Device {
+    #[cfg(any(feature = "flex", feature = "ndarray"))]
+    {
+        cpu_device()
+    }
+    #[cfg(all(feature = "cuda", not(any(feature = "flex", feature = "ndarray"))))]
+    {
+        Device::cuda(0)
+    }
+    #[cfg(all(
+        feature = "wgpu",
+        not(any(feature = "cuda", feature = "flex", feature = "ndarray"))
+    ))]
+    {
+        Device::wgpu(Default::default())
+    }
+    #[cfg(not(any(
+        feature = "cuda",
+        feature = "wgpu",
+        feature = "flex",
+        feature = "ndarray"
+    )))]
+    {
+        Device::default()
+    }
+}
+
+/// The name of the default device's backend, for benchmark output and logs.
+pub fn backend_name() -> &'static str {
+    if cfg!(any(feature = "flex", feature = "ndarray")) {
+        cpu_backend_name()
+    } else if cfg!(feature = "cuda") {
+        "cuda"
+    } else if cfg!(feature = "wgpu") {
+        "wgpu"
+    } else {
+        "default"
+    }
 }
 
 #[cfg(test)]
