@@ -35,7 +35,10 @@ cargo build --locked -p scenefilter-net -p scenefilter-train --features "$FEATUR
 built=$(date +%s)
 echo "gpu.sh: built in $(( built - start )) s"
 
-cargo test --locked --offline -p scenefilter-net --features "$FEATURES" --test gpu_agreement \
+# The same packages as the build above: another selection unifies dependency features
+# differently and rebuilds most of them (measured: 14.5 min for `-p scenefilter-net` alone).
+cargo test --locked --offline -p scenefilter-net -p scenefilter-train --features "$FEATURES" \
+    --test gpu_agreement \
     -- --nocapture --test-threads 1
 
 # bench_step's last line is its JSON; `check FILE KEY` fails unless KEY <= 1e-3 there.
