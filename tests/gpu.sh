@@ -2,7 +2,8 @@
 # The GPU backend checks without a GPU: Mesa's lavapipe (Debian
 # `mesa-vulkan-drivers`, a Vulkan driver on the CPU) stands in for the GPU. Builds
 # scenefilter-net and bench_step with the `wgpu` feature, runs the wgpu-vs-CPU agreement tests
-# (model/net/tests/gpu_agreement.rs) and `bench_step --backend wgpu` at 64x128, a streaming step
+# (model/net/tests/gpu_agreement.rs), data-parallel training on two wgpu devices
+# (model/train/tests/data_parallel.rs) and `bench_step --backend wgpu` at 64x128, a streaming step
 # and a training step, and fails unless `max_abs_diff_vs_cpu <= 1e-3` and
 # `max_rel_loss_diff_vs_cpu <= 1e-3`. On a machine with a GPU the same script tests that GPU
 # (wgpu's default adapter; CUBECL_WGPU_DEFAULT_DEVICE=Cpu picks lavapipe instead).
@@ -29,9 +30,9 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
     export XDG_RUNTIME_DIR
 fi
 
-FEATURES=scenefilter-net/wgpu
+FEATURES=scenefilter-net/wgpu,scenefilter-train/wgpu
 cargo build --locked -p scenefilter-net -p scenefilter-train --features "$FEATURES" \
-    --test gpu_agreement --bin bench_step
+    --test gpu_agreement --test data_parallel --bin bench_step
 built=$(date +%s)
 echo "gpu.sh: built in $(( built - start )) s"
 
@@ -40,6 +41,10 @@ echo "gpu.sh: built in $(( built - start )) s"
 cargo test --locked --offline -p scenefilter-net -p scenefilter-train --features "$FEATURES" \
     --test gpu_agreement \
     -- --nocapture --test-threads 1
+# Only the wgpu tests of data_parallel (its CPU tests run in tests/run.sh).
+cargo test --locked --offline -p scenefilter-net -p scenefilter-train --features "$FEATURES" \
+    --test data_parallel \
+    -- --test-threads 1 wgpu
 
 # bench_step's last line is its JSON; `check FILE KEY` fails unless KEY <= 1e-3 there.
 check() {

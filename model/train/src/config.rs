@@ -98,6 +98,9 @@ fn default_backend() -> String {
 fn default_workers() -> usize {
     2
 }
+fn default_devices() -> Vec<usize> {
+    vec![0]
+}
 fn default_keep() -> usize {
     2
 }
@@ -158,6 +161,11 @@ pub struct TrainConfig {
     /// with the burn step (`fast_step: false`; the fast step is CPU-only).
     #[serde(default = "default_backend")]
     pub backend: String,
+    /// The devices of `backend` to train on, the main one first (`[0, 1]`: data-parallel on
+    /// two GPUs, `batch_size` clips each per step; see `data_parallel`). More than one
+    /// device trains with the burn step.
+    #[serde(default = "default_devices")]
+    pub devices: Vec<usize>,
     /// The network.
     #[serde(default = "default_model")]
     pub model: SceneFilterConfig,
@@ -209,6 +217,7 @@ impl TrainConfig {
             width: default_width(),
             seed: 0,
             backend: default_backend(),
+            devices: default_devices(),
             model: default_model(),
             checkpoint_every: 0,
             keep_step_checkpoints: default_keep(),
@@ -337,6 +346,25 @@ impl TrainConfig {
                 ),
             );
         }
+        if self.devices.is_empty() {
+            return bad("devices", "names no device (e.g. [0] or [0, 1])".into());
+        }
+        for (i, d) in self.devices.iter().enumerate() {
+            if self.devices[..i].contains(d) {
+                return bad("devices", format!("device {d} is listed twice"));
+            }
+        }
+        if self.devices.len() > 1 && self.fast_step {
+            return bad(
+                "fast_step",
+                format!(
+                    "the fast training step runs on one CPU device; {} devices train with the \
+                     burn step: set \"fast_step\": false (on the command line --devices implies \
+                     --burn-step)",
+                    self.devices.len()
+                ),
+            );
+        }
         if !backend.is_cpu() && self.fast_step {
             return bad(
                 "fast_step",
@@ -400,6 +428,10 @@ pub struct TrainArgs {
     /// backend implies --burn-step.
     #[arg(long)]
     pub backend: Option<String>,
+    /// Devices of the backend to train on, data-parallel, the main one first (`0,1`: two
+    /// GPUs, --batch-size clips each per step); more than one implies --burn-step.
+    #[arg(long)]
+    pub devices: Option<String>,
     /// Network sizes.
     #[arg(long, value_enum)]
     pub model: Option<ModelPreset>,
@@ -461,6 +493,19 @@ impl TrainArgs {
             if !kind.is_cpu() {
                 base.fast_step = false;
             }
+        }
+        if let Some(list) = &self.devices {
+            let devices =
+                scenefilter_net::device::parse_device_indices(list).map_err(|reason| {
+                    TrainError::Config {
+                        field: "devices".into(),
+                        reason,
+                    }
+                })?;
+            if devices.len() > 1 {
+                base.fast_step = false;
+            }
+            base.devices = devices;
         }
         if self.max_train_clips.is_some() {
             base.max_train_clips = self.max_train_clips;

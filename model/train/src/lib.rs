@@ -11,6 +11,7 @@
 //! - [`log`]: `metrics.csv` (one row per epoch and split) and `steps.csv` (one row per step);
 //! - [`plots`]: the PNG figures drawn from `metrics.csv`, and the line charts `eval` uses;
 //! - [`trainer`]: the training loop;
+//! - [`data_parallel`]: one training step over several devices (`--devices 0,1`);
 //! - [`eval`]: metrics accumulated over clips, the baselines, the evaluation driver, its
 //!   pictures and its Rerun log;
 //! - [`error`]: the [`TrainError`] of all of them.
@@ -18,6 +19,7 @@
 pub mod batch;
 pub mod checkpoint;
 pub mod config;
+pub mod data_parallel;
 pub mod error;
 pub mod eval;
 pub mod log;

@@ -19,13 +19,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::batch::{make_batch, predictions, ClipPrediction};
+use crate::batch::ClipPrediction;
 use crate::checkpoint::{self, TrainerState};
 use crate::config::TrainConfig;
+use crate::data_parallel::DataParallel;
 use crate::error::{io_error, Result, TrainError};
 use crate::eval::accumulator::MetricsAccumulator;
 use crate::eval::clips::{corruption_transform, run_model};
@@ -46,6 +47,9 @@ pub struct RunControl {
     pub stop_after_steps: Option<u64>,
     /// Draw a progress bar on stderr.
     pub progress: bool,
+    /// Devices already opened (plain or autodiff), used instead of opening `config.devices`:
+    /// for programs that hold their devices, and tests (two replicas on the one CPU).
+    pub devices: Option<Vec<Device>>,
 }
 
 /// How a run ended.
@@ -100,7 +104,8 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     // Everything that can fail on input is checked before the first file is written.
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = open_device(&config)?;
+    let devices = open_devices(&config, control)?;
+    let device = devices[0].clone();
     device.seed(config.seed);
     let model = match &config.init_from {
         Some(path) => {
@@ -122,7 +127,7 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
         Vec::new(),
         train,
         validation,
-        &device,
+        devices,
         control,
     )
 }
@@ -137,9 +142,9 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
     config.validate()?;
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
-    let device = open_device(&config)?;
+    let devices = open_devices(&config, control)?;
     let dir = checkpoint::latest(run)?;
-    let loaded = checkpoint::load(&dir, &config, &device)?;
+    let loaded = checkpoint::load(&dir, &config, &devices[0])?;
     let state = loaded.state;
     // Rows written after the checkpoint (a crash between checkpoints) are dropped: the
     // resumed run writes them again.
@@ -165,19 +170,39 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         steps,
         train,
         validation,
-        &device,
+        devices,
         control,
     )
 }
 
-/// The autodiff device of `config.backend` (the CPU by default).
-fn open_device(config: &TrainConfig) -> Result<Device> {
+/// The autodiff devices `config.devices` of `config.backend` (the CPU by default), the main
+/// one first, or those `control` holds.
+fn open_devices(config: &TrainConfig, control: &RunControl) -> Result<Vec<Device>> {
+    if let Some(devices) = &control.devices {
+        if devices.len() != config.devices.len() {
+            return Err(TrainError::Config {
+                field: "devices".into(),
+                reason: format!(
+                    "the config names {} device(s) but {} were given",
+                    config.devices.len(),
+                    devices.len()
+                ),
+            });
+        }
+        return Ok(devices.iter().map(|d| d.clone().autodiff()).collect());
+    }
     let kind = config.backend_kind()?;
-    let device = kind
-        .device()
-        .map_err(scenefilter_net::error::ModelError::from)?;
-    tracing::info!("backend {}: {device:?}", kind.describe());
-    Ok(device.autodiff())
+    config
+        .devices
+        .iter()
+        .map(|&index| {
+            let device = kind
+                .device_at(index)
+                .map_err(scenefilter_net::error::ModelError::from)?;
+            tracing::info!("backend {} device {index}: {device:?}", kind.describe());
+            Ok(device.autodiff())
+        })
+        .collect()
 }
 
 fn progress_bar(control: &RunControl, len: u64, epoch: usize, epochs: usize) -> ProgressBar {
@@ -326,7 +351,7 @@ fn train_loop(
     mut steps: Vec<StepRow>,
     train: ClipDataset,
     validation: ClipDataset,
-    device: &Device,
+    devices: Vec<Device>,
     control: &RunControl,
 ) -> Result<RunOutcome> {
     let train = Arc::new(train);
@@ -335,7 +360,17 @@ fn train_loop(
     let steps_path = run.join("steps.csv");
     let metrics_path = run.join("metrics.csv");
     let batch_size = config.batch_size;
+    let main_device = devices[0].clone();
     let mut fast = fast_trainer(config, &model, fast_adam.as_deref(), state.global_step)?;
+    // The burn step: `batch_size` clips on each device per step (one device: plain training).
+    let parallel = match fast {
+        Some(_) => None,
+        None => Some(DataParallel::new(devices)?),
+    };
+    let clips_per_step = match &parallel {
+        Some(p) => p.clips_per_step(batch_size),
+        None => batch_size,
+    };
     // The fast step keeps the weights in its own buffers: `sync` writes them into the module
     // before anything reads it (checkpoints, validation, saved weights).
     let sync = |model: SceneFilter, fast: &Option<FastTrainer>| match fast {
@@ -365,9 +400,9 @@ fn train_loop(
         let epoch = state.epoch;
         let order = shuffled_order(train.len(), config.seed, epoch as u64);
         let remaining: Vec<usize> = order[state.position.min(order.len())..].to_vec();
-        let total_steps = train.len().div_ceil(batch_size) as u64;
+        let total_steps = train.len().div_ceil(clips_per_step) as u64;
         let bar = progress_bar(control, total_steps, epoch, config.epochs);
-        bar.set_position(state.position.div_ceil(batch_size) as u64);
+        bar.set_position(state.position.div_ceil(clips_per_step) as u64);
         let loader = ClipLoader::new(
             train.clone(),
             remaining,
@@ -377,38 +412,36 @@ fn train_loop(
                 transform: transform.clone(),
             },
         );
-        let mut clips = Vec::with_capacity(batch_size);
+        let mut clips = Vec::with_capacity(clips_per_step);
         let mut loader = loader.peekable();
         let mut since = Instant::now();
         while let Some(item) = loader.next() {
             clips.push(item?);
-            if clips.len() < batch_size && loader.peek().is_some() {
+            if clips.len() < clips_per_step && loader.peek().is_some() {
                 continue;
             }
-            let (values, step_metrics) = match fast.as_mut() {
-                Some(trainer) => fast_step(trainer, &clips[0], config.lr)?,
-                None => {
-                    let batch = make_batch(&clips, device)?;
-                    let out = model.forward_sequence(batch.frames, batch.flows)?;
-                    let losses = config.loss.compute(&out, &batch.targets)?;
-                    let values = losses.values();
-                    check_finite(values, &state, epoch)?;
-                    let mut step_metrics = MetricsAccumulator::new();
-                    for (clip, pred) in clips.iter().zip(predictions(&out)) {
-                        step_metrics.add_clip(clip, &pred, None);
-                    }
-                    step_metrics.add_losses(values, clips.len());
-                    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-                    model = optimizer.step(config.lr, model, grads);
-                    (values, step_metrics)
-                }
-            };
-            if fast.is_some() {
-                check_finite(values, &state, epoch)?;
-            }
-            state.train_metrics.merge(&step_metrics);
             let clips_done = clips.len();
-            state.position += clips.len();
+            let (values, step_metrics) = match (fast.as_mut(), &parallel) {
+                (Some(trainer), _) => {
+                    let done = fast_step(trainer, &clips[0], config.lr)?;
+                    check_finite(done.0, &state, epoch)?;
+                    done
+                }
+                (None, Some(parallel)) => {
+                    let step = parallel.gradients(
+                        &model,
+                        &config.loss,
+                        std::mem::take(&mut clips),
+                        batch_size,
+                    )?;
+                    check_finite(step.losses, &state, epoch)?;
+                    model = optimizer.step(config.lr, model, step.grads);
+                    (step.losses, step.metrics)
+                }
+                (None, None) => unreachable!("the burn step always has its devices"),
+            };
+            state.train_metrics.merge(&step_metrics);
+            state.position += clips_done;
             state.global_step += 1;
             let now = Instant::now();
             let dt = now.duration_since(since).as_secs_f64();
@@ -419,7 +452,7 @@ fn train_loop(
                 step: state.global_step,
                 epoch,
                 losses: values,
-                clips: clips.len(),
+                clips: clips_done,
                 seconds: dt,
             });
             clips.clear();
@@ -473,7 +506,7 @@ fn train_loop(
         // Validation.
         let started = Instant::now();
         let valid_model = model.valid();
-        let plain = device.clone().without_autodiff();
+        let plain = main_device.clone().without_autodiff();
         let val = run_model(
             &valid_model,
             validation.clone(),

@@ -8,37 +8,14 @@ use std::path::{Path, PathBuf};
 
 use scenefilter_data::carla::Split;
 use scenefilter_data::palette::NUM_CLASSES;
-use scenefilter_data::synth::{generate_dataset, SynthConfig};
 use scenefilter_train::config::{ModelPreset, Regime, TrainConfig};
 use scenefilter_train::eval::{evaluate, EvalOptions};
 use scenefilter_train::log::{read_metrics, read_steps, SPLIT_TRAIN, SPLIT_VALIDATION};
 use scenefilter_train::trainer::{self, RunControl, RunOutcome};
 use scenefilter_train::TrainError;
 
-/// Writes towns 1 (train), 2 (validation) and 10 (test), two 8-frame sequences each.
-fn dataset(root: &Path, towns: &[u32]) {
-    let cfg = SynthConfig {
-        width: 64,
-        height: 32,
-        frames: 8,
-        ..SynthConfig::default()
-    };
-    generate_dataset(root, towns, 2, 7, &cfg, &|| {}).unwrap();
-}
-
-fn tiny_config(regime: Regime, data: &Path) -> TrainConfig {
-    let mut c = TrainConfig::new(regime, data);
-    c.model = ModelPreset::Tiny.config(NUM_CLASSES);
-    c.height = 32;
-    c.width = 64;
-    c.clip_frames = 3;
-    c.clip_stride = 2; // 3 clips per 8-frame sequence: 6 training clips
-    c.epochs = 3;
-    c.lr = 3e-3;
-    c.workers = 1;
-    c.loss.rotation_weight = 10.0;
-    c
-}
+mod common;
+use common::{dataset, tiny_config};
 
 fn quiet() -> RunControl {
     RunControl::default()

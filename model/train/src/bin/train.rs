@@ -68,6 +68,7 @@ fn main() -> Result<()> {
         stop,
         stop_after_steps: cli.max_steps,
         progress: !cli.quiet,
+        devices: None,
     };
     let started = std::time::Instant::now();
     let (run, outcome) = if let Some(run) = &cli.resume {
