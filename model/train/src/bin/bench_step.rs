@@ -74,6 +74,33 @@ struct Args {
     no_cpu_check: bool,
 }
 
+/// What every JSON last line reports besides its own fields.
+struct Common<'a> {
+    params: usize,
+    backend: &'a str,
+    height: usize,
+    width: usize,
+    iters: usize,
+}
+
+/// Prints `fields` and the [`Common`] ones (and the peak RSS) as the JSON last line.
+fn print_json(mut fields: serde_json::Value, common: Common) {
+    let line = fields
+        .as_object_mut()
+        .expect("bench_step prints a JSON object");
+    for (key, value) in [
+        ("params", serde_json::json!(common.params)),
+        ("peak_rss_mb", serde_json::json!(peak_rss_mb())),
+        ("backend", serde_json::json!(common.backend)),
+        ("height", serde_json::json!(common.height)),
+        ("width", serde_json::json!(common.width)),
+        ("iters", serde_json::json!(common.iters)),
+    ] {
+        line.insert(key.into(), value);
+    }
+    println!("{fields}");
+}
+
 fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
@@ -204,22 +231,22 @@ fn main() -> Result<()> {
             println!("fast step: median {ms:.1} ms, min {min:.1} ms over {iters}");
             (ms, min, "fast", Some(im2col_ms))
         };
-        println!(
-            "{}",
+        print_json(
             serde_json::json!({
-                "ms_per_frame": ms,
-                "fps": 1000.0 / ms,
-                "params": params,
-                "peak_rss_mb": peak_rss_mb(),
-                "backend": backend_name(),
-                "path": path,
-                "burn_ms_per_frame": burn.map(|(ms, _)| ms),
-                "im2col_ms_per_frame": im2col_ms,
-                "height": h,
-                "width": w,
-                "iters": iters,
-                "min_ms": min,
-            })
+            "ms_per_frame": ms,
+            "fps": 1000.0 / ms,
+            "path": path,
+            "burn_ms_per_frame": burn.map(|(ms, _)| ms),
+            "im2col_ms_per_frame": im2col_ms,
+            "min_ms": min,
+            }),
+            Common {
+                params,
+                backend: backend_name(),
+                height: h,
+                width: w,
+                iters,
+            },
         );
     } else {
         let ad = device.autodiff();
@@ -295,21 +322,21 @@ fn main() -> Result<()> {
         }
         let burn_ms = (!times.is_empty()).then(|| median(times));
         let fast_ms = (!fast_times.is_empty()).then(|| median(fast_times));
-        println!(
-            "{}",
+        print_json(
             serde_json::json!({
-                "ms_per_train_step": fast_ms.or(burn_ms),
-                "path": if fast_ms.is_some() { "fast" } else { "burn" },
-                "fast_ms_per_train_step": fast_ms,
-                "burn_ms_per_train_step": burn_ms,
-                "clip_frames": t,
-                "params": params,
-                "peak_rss_mb": peak_rss_mb(),
-                "backend": backend_name(),
-                "height": h,
-                "width": w,
-                "iters": iters,
-            })
+            "ms_per_train_step": fast_ms.or(burn_ms),
+            "path": if fast_ms.is_some() { "fast" } else { "burn" },
+            "fast_ms_per_train_step": fast_ms,
+            "burn_ms_per_train_step": burn_ms,
+            "clip_frames": t,
+            }),
+            Common {
+                params,
+                backend: backend_name(),
+                height: h,
+                width: w,
+                iters,
+            },
         );
     }
     Ok(())
@@ -390,25 +417,25 @@ fn gpu_step(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<(
     let by_output = |f: fn(&scenefilter_net::agreement::StepDiff) -> f32| {
         diffs.iter().map(f).fold(0.0f32, f32::max)
     };
-    println!(
-        "{}",
+    print_json(
         serde_json::json!({
-            "ms_per_frame": ms,
-            "fps": 1000.0 / ms,
-            "params": params,
-            "peak_rss_mb": peak_rss_mb(),
-            "backend": backend.name(),
-            "device": format!("{device:?}"),
-            "path": "burn",
-            "max_abs_diff_vs_cpu": max,
-            "max_abs_diff_vs_cpu_pose": by_output(|d| d.pose),
-            "max_abs_diff_vs_cpu_depth": by_output(|d| d.depth),
-            "max_abs_diff_vs_cpu_logits": by_output(|d| d.segmentation),
-            "height": h,
-            "width": w,
-            "iters": iters,
-            "min_ms": min,
-        })
+        "ms_per_frame": ms,
+        "fps": 1000.0 / ms,
+        "device": format!("{device:?}"),
+        "path": "burn",
+        "max_abs_diff_vs_cpu": max,
+        "max_abs_diff_vs_cpu_pose": by_output(|d| d.pose),
+        "max_abs_diff_vs_cpu_depth": by_output(|d| d.depth),
+        "max_abs_diff_vs_cpu_logits": by_output(|d| d.segmentation),
+        "min_ms": min,
+        }),
+        Common {
+            params,
+            backend: backend.name(),
+            height: h,
+            width: w,
+            iters,
+        },
     );
     Ok(())
 }
@@ -483,23 +510,23 @@ fn gpu_train(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<
         );
         Some(rel)
     };
-    println!(
-        "{}",
+    print_json(
         serde_json::json!({
-            "ms_per_train_step": ms,
-            "path": "burn",
-            "burn_ms_per_train_step": ms,
-            "max_rel_loss_diff_vs_cpu": rel,
-            "losses": values.iter().map(|v| v.total).collect::<Vec<_>>(),
-            "clip_frames": t,
-            "params": params,
-            "peak_rss_mb": peak_rss_mb(),
-            "backend": backend.name(),
-            "device": format!("{device:?}"),
-            "height": h,
-            "width": w,
-            "iters": iters,
-        })
+        "ms_per_train_step": ms,
+        "path": "burn",
+        "burn_ms_per_train_step": ms,
+        "max_rel_loss_diff_vs_cpu": rel,
+        "losses": values.iter().map(|v| v.total).collect::<Vec<_>>(),
+        "clip_frames": t,
+        "device": format!("{device:?}"),
+        }),
+        Common {
+            params,
+            backend: backend.name(),
+            height: h,
+            width: w,
+            iters,
+        },
     );
     Ok(())
 }
