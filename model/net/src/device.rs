@@ -262,6 +262,23 @@ fn probe(device: &Device) -> Result<(), String> {
     Ok(())
 }
 
+/// `device` once its probe ran, remembered as device `index` of `kind`.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+fn probed(
+    kind: BackendKind,
+    index: usize,
+    looked_for: String,
+    device: Device,
+) -> Result<Device, BackendError> {
+    probe(&device).map_err(|detail| BackendError::ProbeFailed {
+        backend: kind,
+        looked_for,
+        detail,
+    })?;
+    remember(kind, index, &device);
+    Ok(device)
+}
+
 #[cfg(feature = "wgpu")]
 fn wgpu_device(index: usize) -> Result<Device, BackendError> {
     use burn::tensor::{DeviceKind, DeviceType};
@@ -304,13 +321,7 @@ fn wgpu_device(index: usize) -> Result<Device, BackendError> {
             .nth(index)
             .ok_or_else(|| no_device(format!("{found} adapter(s) found")))?
     };
-    probe(&device).map_err(|detail| BackendError::ProbeFailed {
-        backend: kind,
-        looked_for: looked_for.clone(),
-        detail,
-    })?;
-    remember(kind, index, &device);
-    Ok(device)
+    probed(kind, index, looked_for, device)
 }
 
 #[cfg(not(feature = "wgpu"))]
@@ -348,13 +359,7 @@ fn cuda_device(index: usize) -> Result<Device, BackendError> {
         });
     }
     let device = Device::cuda(index);
-    probe(&device).map_err(|detail| BackendError::ProbeFailed {
-        backend: kind,
-        looked_for: looked_for.clone(),
-        detail,
-    })?;
-    remember(kind, index, &device);
-    Ok(device)
+    probed(kind, index, looked_for, device)
 }
 
 #[cfg(not(feature = "cuda"))]
