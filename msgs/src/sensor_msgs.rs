@@ -87,7 +87,8 @@ impl CameraInfo {
     }
 
     /// A pinhole camera with the given horizontal field of view (degrees), square pixels
-    /// and the principal point at the image centre (CARLA's camera model).
+    /// and the principal point at the image centre (CARLA's camera model). K counts pixel
+    /// i's centre as x = i, so the centre is at ((w - 1) / 2, (h - 1) / 2).
     pub fn from_horizontal_fov(header: Header, width: u32, height: u32, hfov_deg: f64) -> Self {
         let f = width as f64 / (2.0 * (hfov_deg.to_radians() / 2.0).tan());
         Self::pinhole(
@@ -96,8 +97,8 @@ impl CameraInfo {
             height,
             f,
             f,
-            width as f64 / 2.0,
-            height as f64 / 2.0,
+            (width as f64 - 1.0) / 2.0,
+            (height as f64 - 1.0) / 2.0,
         )
     }
 

@@ -259,5 +259,5 @@ fn camera_info_from_fov() {
     let ci = CameraInfo::from_horizontal_fov(Header::default(), 1024, 512, 90.0);
     let (fx, fy, cx, cy) = ci.intrinsics();
     assert!((fx - 512.0).abs() < 1e-9 && (fy - 512.0).abs() < 1e-9);
-    assert_eq!((cx, cy), (512.0, 256.0));
+    assert_eq!((cx, cy), (511.5, 255.5));
 }

@@ -53,9 +53,12 @@ fn gray_plane(img: &image::GrayImage) -> Plane<u8> {
 /// The pinhole of a camera_info (its K matrix, binning and ROI ignored); `None` when it
 /// gives no usable intrinsics (zero size, non-finite or non-positive focal lengths, a
 /// non-finite principal point): the caller then keeps its default field of view.
+///
+/// ROS's K puts pixel i's centre at x = i; Rerun's pinhole (and [`Pinhole`], which scales
+/// by multiplying) puts it at i + 0.5, so the principal point moves by half a pixel.
 pub fn pinhole_of(info: &CameraInfo) -> Option<Pinhole> {
     let k = &info.k;
-    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2] + 0.5, k[5] + 0.5);
     let finite = [fx, fy, cx, cy].iter().all(|v| v.is_finite());
     (finite && fx > 0.0 && fy > 0.0 && info.width > 0 && info.height > 0).then_some(Pinhole {
         fx,
@@ -117,11 +120,18 @@ mod tests {
 
     #[test]
     fn camera_info_pinhole_scales_to_the_output_size() {
-        let info = CameraInfo::pinhole(Header::default(), 1024, 512, 512.0, 510.0, 512.0, 256.0);
+        // A centred camera in ROS's convention: the principal point at (w - 1) / 2.
+        let info = CameraInfo::pinhole(Header::default(), 1024, 512, 512.0, 510.0, 511.5, 255.5);
         let p = pinhole_from_camera_info(&info, 128, 64).unwrap();
         assert_eq!((p.width, p.height), (128, 64));
         assert!((p.fx - 64.0).abs() < 1e-9 && (p.fy - 63.75).abs() < 1e-9);
-        assert!((p.cx - 64.0).abs() < 1e-9 && (p.cy - 32.0).abs() < 1e-9);
+        // Still centred at the output size, in Rerun's convention (w / 2).
+        assert!(
+            (p.cx - 64.0).abs() < 1e-9 && (p.cy - 32.0).abs() < 1e-9,
+            "{p:?}"
+        );
+        let same = pinhole_of(&info).unwrap();
+        assert!((same.cx - 512.0).abs() < 1e-9 && (same.cy - 256.0).abs() < 1e-9);
         let mut bad = info.clone();
         bad.k[0] = f64::NAN;
         assert!(pinhole_from_camera_info(&bad, 128, 64).is_none());
