@@ -6,9 +6,12 @@
     pip install torch
     python3 model/benches/pytorch_step.py            # streaming step, 256x512, batch 1
     python3 model/benches/pytorch_step.py --train    # training step on a 6-frame clip
+    python3 model/benches/pytorch_step.py --device cuda [--train]   # on the GPU
 
-Eager mode, `torch.set_num_threads(2)` by default. Last line: one JSON object with the same
-keys as bench_step ("ms_per_frame"/"fps" or "ms_per_train_step", "params", "peak_rss_mb").
+Eager mode, `torch.set_num_threads(2)` by default. On `--device cuda` each timed step ends
+with `torch.cuda.synchronize()` and reads its outputs back to the host, as bench_step does.
+Last line: one JSON object with the same keys as bench_step ("ms_per_frame"/"fps" or
+"ms_per_train_step", "params", "peak_rss_mb", "backend"), plus "device".
 """
 import argparse
 import json
@@ -79,7 +82,7 @@ class SceneFilter(nn.Module):
         h, w = g.shape[-2:]
         H, W = flow.shape[-2:]
         fl = F.interpolate(flow, size=(h, w), mode="bilinear", align_corners=False)
-        fl = fl * torch.tensor([w / W, h / H]).view(1, 2, 1, 1)
+        fl = fl * torch.tensor([w / W, h / H], device=flow.device).view(1, 2, 1, 1)
         m = F.relu(self.motion(torch.cat([g, fl], 1)))
         for k, c in enumerate(self.cam):
             m = F.relu(c(m))
@@ -111,7 +114,7 @@ class SceneFilter(nn.Module):
         seg, depth, cam = self.heads(g, flows.reshape(b * t, 2, H, W))
         out, _ = self.lstm(cam.reshape(b, t, -1))
         pose = self.dec2(F.relu(self.dec1(self.ego(out))))
-        mask = torch.ones(1, t, 1)
+        mask = torch.ones(1, t, 1, device=frames.device)
         mask[:, 0] = 0
         return seg.reshape(b, t, -1, H, W), depth.reshape(b, t, 1, H, W), pose * mask
 
@@ -126,25 +129,36 @@ def main():
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--transposed", action="store_true")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
+    if a.device.startswith("cuda") and not torch.cuda.is_available():
+        raise SystemExit(f"--device {a.device}: torch {torch.__version__} sees no CUDA device")
+    dev = torch.device(a.device)
+
+    def sync():
+        if dev.type == "cuda":
+            torch.cuda.synchronize(dev)
+
     H, W = a.height, a.width
-    model = SceneFilter(mode="transposed" if a.transposed else "bilinear")
+    model = SceneFilter(mode="transposed" if a.transposed else "bilinear").to(dev)
     params = sum(p.numel() for p in model.parameters())
-    print(f"pytorch {torch.__version__} | {H}x{W} | {'train' if a.train else 'step'} | threads {a.threads}")
+    print(f"pytorch {torch.__version__} | {H}x{W} | {'train' if a.train else 'step'} | threads {a.threads} | {dev}")
     if not a.train:
         model.eval()
         iters = a.iters or 30
-        frame = torch.rand(1, 3, H, W)
-        flow = torch.rand(1, 2, H, W) * 4 - 2
+        frame = torch.rand(1, 3, H, W, device=dev)
+        flow = torch.rand(1, 2, H, W, device=dev) * 4 - 2
         state = (None, None, 0)
         times = []
         with torch.no_grad():
             for i in range(a.warmup + iters):
                 t0 = time.perf_counter()
                 (seg, depth, pose), state = model.step(state, frame, flow)
-                plain = (seg.argmax(1).to(torch.uint8).numpy().copy(), depth.numpy().copy(), pose.numpy().copy())
+                plain = (seg.argmax(1).to(torch.uint8).cpu().numpy().copy(), depth.cpu().numpy().copy(),
+                         pose.cpu().numpy().copy())
+                sync()
                 ms = (time.perf_counter() - t0) * 1e3
                 if i >= a.warmup:
                     times.append(ms)
@@ -155,11 +169,11 @@ def main():
         model.train()
         iters = a.iters or 5
         t = a.clip
-        frames = torch.rand(1, t, 3, H, W)
-        flows = torch.rand(1, t, 2, H, W) * 4 - 2
-        seg_t = torch.randint(0, 22, (1, t, H, W))
-        depth_t = torch.rand(1, t, 1, H, W) * 99 + 1
-        pose_t = torch.rand(1, t, 6) * 0.2 - 0.1
+        frames = torch.rand(1, t, 3, H, W, device=dev)
+        flows = torch.rand(1, t, 2, H, W, device=dev) * 4 - 2
+        seg_t = torch.randint(0, 22, (1, t, H, W), device=dev)
+        depth_t = torch.rand(1, t, 1, H, W, device=dev) * 99 + 1
+        pose_t = torch.rand(1, t, 6, device=dev) * 0.2 - 0.1
         opt = torch.optim.Adam(model.parameters(), lr=3e-4)
         times = []
         for i in range(min(a.warmup, 1) + iters):
@@ -173,13 +187,15 @@ def main():
             opt.zero_grad()
             loss.backward()
             opt.step()
+            sync()
             ms = (time.perf_counter() - t0) * 1e3
             print(f"train step {i}: {ms:.0f} ms (loss {loss.item():.3f})")
             if i >= min(a.warmup, 1):
                 times.append(ms)
         result = {"ms_per_train_step": statistics.median(times), "clip_frames": t, "params": params}
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    result.update({"backend": f"pytorch-{torch.__version__}", "height": H, "width": W, "iters": iters})
+    result.update({"backend": f"pytorch-{torch.__version__}", "device": str(dev), "height": H, "width": W,
+                   "iters": iters})
     print(json.dumps(result))
 
 
