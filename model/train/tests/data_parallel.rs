@@ -20,7 +20,7 @@ use scenefilter_train::log::read_steps;
 use scenefilter_train::trainer::{self, RunControl, RunOutcome};
 
 mod common;
-use common::{dataset, tiny_config};
+use common::{assert_same_losses, dataset, tiny_config};
 
 /// Every float parameter of `model`, flattened, in visiting order.
 fn parameters(model: &SceneFilter) -> Vec<f32> {
@@ -224,16 +224,7 @@ fn a_two_device_run_takes_two_clips_a_step_and_resumes_exactly() {
     assert_eq!(outcome, RunOutcome::Finished { steps: 6 });
     let b = read_steps(&parts.join("steps.csv")).unwrap();
     assert_eq!(b.len(), 6);
-    for (x, y) in a.iter().zip(&b) {
-        let tol = 1e-5 * x.losses.total.abs().max(1.0);
-        assert!(
-            (x.losses.total - y.losses.total).abs() <= tol,
-            "step {}: {} uninterrupted vs {} resumed",
-            x.step,
-            x.losses.total,
-            y.losses.total
-        );
-    }
+    assert_same_losses(&a, &b, 1e-5);
 }
 
 #[test]

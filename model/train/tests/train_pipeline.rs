@@ -15,7 +15,7 @@ use scenefilter_train::trainer::{self, RunControl, RunOutcome};
 use scenefilter_train::TrainError;
 
 mod common;
-use common::{dataset, tiny_config};
+use common::{assert_same_losses, dataset, tiny_config};
 
 fn quiet() -> RunControl {
     RunControl::default()
@@ -206,17 +206,7 @@ fn an_interrupted_corrupted_e2e_run_resumes_exactly() {
     let b = read_steps(&parts.join("steps.csv")).unwrap();
     assert_eq!(a.len(), 12);
     assert_eq!(b.len(), 12);
-    for (x, y) in a.iter().zip(&b) {
-        assert_eq!(x.step, y.step);
-        let tol = 1e-4 * x.losses.total.abs().max(1.0);
-        assert!(
-            (x.losses.total - y.losses.total).abs() <= tol,
-            "step {}: {} uninterrupted vs {} resumed",
-            x.step,
-            x.losses.total,
-            y.losses.total
-        );
-    }
+    assert_same_losses(&a, &b, 1e-4);
     let ma = read_metrics(&whole.join("metrics.csv")).unwrap();
     let mb = read_metrics(&parts.join("metrics.csv")).unwrap();
     assert_eq!(ma.len(), mb.len());

@@ -5,6 +5,7 @@ use std::path::Path;
 use scenefilter_data::palette::NUM_CLASSES;
 use scenefilter_data::synth::{generate_dataset, SynthConfig};
 use scenefilter_train::config::{ModelPreset, Regime, TrainConfig};
+use scenefilter_train::log::StepRow;
 
 /// Writes towns 1 (train), 2 (validation) and 10 (test), two 8-frame sequences each.
 pub fn dataset(root: &Path, towns: &[u32]) {
@@ -29,4 +30,21 @@ pub fn tiny_config(regime: Regime, data: &Path) -> TrainConfig {
     c.workers = 1;
     c.loss.rotation_weight = 10.0;
     c
+}
+
+/// Asserts that two runs' step losses agree, step by step, to `rel` times the larger of the
+/// loss and 1: an interrupted and resumed run against the uninterrupted one.
+pub fn assert_same_losses(uninterrupted: &[StepRow], resumed: &[StepRow], rel: f32) {
+    assert_eq!(uninterrupted.len(), resumed.len());
+    for (x, y) in uninterrupted.iter().zip(resumed) {
+        assert_eq!(x.step, y.step);
+        let tol = rel * x.losses.total.abs().max(1.0);
+        assert!(
+            (x.losses.total - y.losses.total).abs() <= tol,
+            "step {}: {} uninterrupted vs {} resumed",
+            x.step,
+            x.losses.total,
+            y.losses.total
+        );
+    }
 }
