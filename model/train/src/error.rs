@@ -6,6 +6,9 @@ use scenefilter_data::DataError;
 use scenefilter_net::error::ModelError;
 
 /// What can go wrong training or evaluating; each names the file, field or split at fault.
+///
+/// The dataset's and the network's errors are wrapped with their message in this one's and
+/// not as its `source`, so an error chain (anyhow's `Caused by:`) does not print them twice.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// A config value is not usable.
@@ -18,10 +21,10 @@ pub enum TrainError {
     },
     /// Reading the dataset failed.
     #[error("dataset: {0}")]
-    Data(#[from] DataError),
+    Data(DataError),
     /// The network refused its input, config or weights.
     #[error("model: {0}")]
-    Model(#[from] ModelError),
+    Model(ModelError),
     /// A split has no clip to train or evaluate on.
     #[error("{root}: the {split} split (towns {towns:?}) has no clip of {frames} frames")]
     EmptySplit {
@@ -74,6 +77,18 @@ pub enum TrainError {
         /// Why.
         reason: String,
     },
+}
+
+impl From<DataError> for TrainError {
+    fn from(e: DataError) -> Self {
+        TrainError::Data(e)
+    }
+}
+
+impl From<ModelError> for TrainError {
+    fn from(e: ModelError) -> Self {
+        TrainError::Model(e)
+    }
 }
 
 /// Result alias of training and evaluation.
