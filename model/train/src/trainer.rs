@@ -70,6 +70,9 @@ pub enum RunOutcome {
 }
 
 /// The config file of run `run`.
+/// Held while a run seeds the device and draws its initial weights (see [`start`]).
+static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 pub fn config_path(run: &Path) -> PathBuf {
     run.join("config.json")
 }
@@ -106,12 +109,18 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     let validation = open_split(&config, Split::Validation, config.max_val_clips)?;
     let devices = open_devices(&config, control)?;
     let device = devices[0].clone();
-    device.seed(config.seed);
-    let model = match &config.init_from {
-        Some(path) => {
-            scenefilter_net::weights::load_with_config(&config.model_config(), path, &device)?
+    let model = {
+        // burn draws every initial weight from the device's one generator: seeding and
+        // drawing under one lock keeps runs started together in one process (tests) from
+        // taking each other's numbers.
+        let _drawing = SEEDED_INIT.lock().unwrap_or_else(|e| e.into_inner());
+        device.seed(config.seed);
+        match &config.init_from {
+            Some(path) => {
+                scenefilter_net::weights::load_with_config(&config.model_config(), path, &device)?
+            }
+            None => config.model_config().init(&device)?,
         }
-        None => config.model_config().init(&device)?,
     };
     std::fs::create_dir_all(run).map_err(|e| io_error(run, e))?;
     config.save(&config_path(run))?;

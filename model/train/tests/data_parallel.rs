@@ -22,6 +22,15 @@ use scenefilter_train::trainer::{self, RunControl, RunOutcome};
 mod common;
 use common::{assert_same_losses, dataset, tiny_config};
 
+/// burn's CPU device has one random generator for the process: the tests here seed it and
+/// draw from it, so they run one at a time (in parallel, one test's draws shift another's
+/// initial weights, and two runs meant to be equal are not).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Every float parameter of `model`, flattened, in visiting order.
 fn parameters(model: &SceneFilter) -> Vec<f32> {
     struct Collect(Vec<f32>);
@@ -56,6 +65,7 @@ fn clips(root: &std::path::Path, n: usize) -> (TrainConfig, Vec<Clip>) {
 
 #[test]
 fn two_replicas_give_the_gradient_of_the_mean_loss() {
+    let _serial = one_at_a_time();
     let device = cpu_device().autodiff();
     step_matches_one_thread(device.clone(), device);
 }
@@ -65,6 +75,7 @@ fn two_replicas_give_the_gradient_of_the_mean_loss() {
 #[cfg(feature = "wgpu")]
 #[test]
 fn two_wgpu_devices_give_the_gradient_of_the_mean_loss() {
+    let _serial = one_at_a_time();
     use burn::tensor::DeviceKind;
     // `Device::wgpu` opens on first use (another test of this process may have opened the
     // default device already, which `wgpu_options().init()` refuses).
@@ -189,6 +200,7 @@ fn step_matches_one_thread(main: Device, second: Device) {
 
 #[test]
 fn a_two_device_run_takes_two_clips_a_step_and_resumes_exactly() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     dataset(&data, &[1, 2]);
@@ -229,6 +241,7 @@ fn a_two_device_run_takes_two_clips_a_step_and_resumes_exactly() {
 
 #[test]
 fn device_lists_that_cannot_work_are_refused_by_name() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     let base = TrainConfig::new(Regime::Pretrain, &data);
