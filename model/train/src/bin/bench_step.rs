@@ -83,6 +83,18 @@ struct Common<'a> {
     iters: usize,
 }
 
+impl<'a> Common<'a> {
+    fn new(params: usize, backend: &'a str, (height, width): (usize, usize), iters: usize) -> Self {
+        Self {
+            params,
+            backend,
+            height,
+            width,
+            iters,
+        }
+    }
+}
+
 /// Prints `fields` and the [`Common`] ones (and the peak RSS) as the JSON last line.
 fn print_json(mut fields: serde_json::Value, common: Common) {
     let line = fields
@@ -240,13 +252,7 @@ fn main() -> Result<()> {
             "im2col_ms_per_frame": im2col_ms,
             "min_ms": min,
             }),
-            Common {
-                params,
-                backend: backend_name(),
-                height: h,
-                width: w,
-                iters,
-            },
+            Common::new(params, backend_name(), (h, w), iters),
         );
     } else {
         let ad = device.autodiff();
@@ -330,13 +336,7 @@ fn main() -> Result<()> {
             "burn_ms_per_train_step": burn_ms,
             "clip_frames": t,
             }),
-            Common {
-                params,
-                backend: backend_name(),
-                height: h,
-                width: w,
-                iters,
-            },
+            Common::new(params, backend_name(), (h, w), iters),
         );
     }
     Ok(())
@@ -429,13 +429,7 @@ fn gpu_step(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<(
         "max_abs_diff_vs_cpu_logits": by_output(|d| d.segmentation),
         "min_ms": min,
         }),
-        Common {
-            params,
-            backend: backend.name(),
-            height: h,
-            width: w,
-            iters,
-        },
+        Common::new(params, backend.name(), (h, w), iters),
     );
     Ok(())
 }
@@ -520,13 +514,7 @@ fn gpu_train(args: &Args, config: SceneFilterConfig, device: &Device) -> Result<
         "clip_frames": t,
         "device": format!("{device:?}"),
         }),
-        Common {
-            params,
-            backend: backend.name(),
-            height: h,
-            width: w,
-            iters,
-        },
+        Common::new(params, backend.name(), (h, w), iters),
     );
     Ok(())
 }
