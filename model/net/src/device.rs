@@ -187,15 +187,24 @@ pub fn parse_device_indices(s: &str) -> Result<Vec<usize>, String> {
         let i: usize = part
             .parse()
             .map_err(|_| format!("`{part}` in `{s}` is not a device index (e.g. 0,1)"))?;
-        if out.contains(&i) {
-            return Err(format!("device {i} is listed twice in `{s}`"));
-        }
         out.push(i);
+    }
+    if let Some(i) = repeated_device(&out) {
+        return Err(format!("device {i} is listed twice in `{s}`"));
     }
     if out.is_empty() {
         return Err(format!("`{s}` names no device (e.g. 0 or 0,1)"));
     }
     Ok(out)
+}
+
+/// The first device index `indices` lists twice, if any.
+pub fn repeated_device(indices: &[usize]) -> Option<usize> {
+    indices
+        .iter()
+        .enumerate()
+        .find(|(i, d)| indices[..*i].contains(d))
+        .map(|(_, &d)| d)
 }
 
 /// Opened devices, so a second request for one returns it (wgpu refuses a second `init` of
@@ -243,13 +252,16 @@ fn catch_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
     QUIET_PANICS.with(|q| q.set(true));
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
     QUIET_PANICS.with(|q| q.set(false));
-    result.map_err(|payload| {
-        payload
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_else(|| "a panic without a message".into())
-    })
+    result.map_err(|payload| panic_message(payload.as_ref()))
+}
+
+/// The message of a caught panic (`std::panic::catch_unwind`'s error).
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "a panic without a message".into())
 }
 
 /// A first computation on `device`, read back: catches backends that open but cannot run.

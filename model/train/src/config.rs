@@ -349,10 +349,8 @@ impl TrainConfig {
         if self.devices.is_empty() {
             return bad("devices", "names no device (e.g. [0] or [0, 1])".into());
         }
-        for (i, d) in self.devices.iter().enumerate() {
-            if self.devices[..i].contains(d) {
-                return bad("devices", format!("device {d} is listed twice"));
-            }
+        if let Some(d) = scenefilter_net::device::repeated_device(&self.devices) {
+            return bad("devices", format!("device {d} is listed twice"));
         }
         if self.devices.len() > 1 && self.fast_step {
             return bad(

@@ -28,6 +28,7 @@ use crate::batch::{make_batch, predictions};
 use crate::error::{Result, TrainError};
 use crate::eval::accumulator::MetricsAccumulator;
 use scenefilter_data::carla::Clip;
+use scenefilter_net::device::panic_message;
 use scenefilter_net::loss::{LossConfig, LossValues};
 use scenefilter_net::SceneFilter;
 
@@ -70,11 +71,6 @@ impl DataParallel {
             .map(|(i, d)| Worker::spawn(i, d.clone()))
             .collect::<Result<_>>()?;
         Ok(Self { devices, workers })
-    }
-
-    /// The devices, the main one first.
-    pub fn devices(&self) -> &[Device] {
-        &self.devices
     }
 
     /// The main device.
@@ -196,7 +192,7 @@ impl Worker {
                             field: "devices".into(),
                             reason: format!(
                                 "training on device {index} panicked: {}",
-                                panic_message(&panic)
+                                panic_message(panic.as_ref())
                             ),
                         })
                     });
@@ -270,12 +266,4 @@ fn shard_step(job: Job, device: &Device) -> Result<ShardResult> {
         metrics,
         grads,
     })
-}
-
-fn panic_message(panic: &Box<dyn std::any::Any + Send>) -> String {
-    panic
-        .downcast_ref::<String>()
-        .cloned()
-        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-        .unwrap_or_else(|| "a panic without a message".into())
 }

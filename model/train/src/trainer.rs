@@ -69,10 +69,10 @@ pub enum RunOutcome {
     },
 }
 
-/// The config file of run `run`.
 /// Held while a run seeds the device and draws its initial weights (see [`start`]).
 static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// The config file of run `run`.
 pub fn config_path(run: &Path) -> PathBuf {
     run.join("config.json")
 }

@@ -105,11 +105,7 @@ fn burns_all_reduce_is_refused_on_wgpu() {
             .into_data()
     });
     let panic = outcome.expect_err("all_reduce on wgpu");
-    let message = panic
-        .downcast_ref::<String>()
-        .cloned()
-        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-        .unwrap_or_default();
+    let message = scenefilter_net::device::panic_message(panic.as_ref());
     assert!(
         message.contains("no transport between its devices"),
         "{message}"
