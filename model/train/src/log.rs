@@ -84,6 +84,18 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| io_error(path, e))
 }
 
+/// The evaluations of a run's checkpoints on test sets (`evaluate --log`), beside
+/// `metrics.csv` and in its format: `split` names the test set, `epoch`, `steps` and
+/// `seconds` are the checkpoint's (its training epoch, steps and seconds).
+pub const EVALUATIONS_FILE: &str = "evaluations.csv";
+
+/// Adds `row` to the table at `path` (created if missing), rewritten atomically.
+pub fn append_metrics(path: &Path, row: MetricsRow) -> Result<()> {
+    let mut rows = read_metrics(path)?;
+    rows.push(row);
+    write_metrics(path, &rows)
+}
+
 /// Writes `rows` as `metrics.csv` at `path`.
 pub fn write_metrics(path: &Path, rows: &[MetricsRow]) -> Result<()> {
     let mut text = String::from("epoch,split,steps,clips,seconds");

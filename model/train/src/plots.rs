@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 use crate::error::{Result, TrainError};
-use crate::log::{MetricsRow, SPLIT_TRAIN, SPLIT_VALIDATION};
+use crate::log::{MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 static REGISTER: Once = Once::new();
@@ -238,4 +238,108 @@ pub fn draw_run_plots(rows: &[MetricsRow], dir: &Path) -> Result<Vec<PathBuf>> {
         written.push(path);
     }
     Ok(written)
+}
+
+/// Steps averaged in each point of [`draw_step_plot`].
+pub const STEP_PLOT_WINDOW: usize = 50;
+
+/// The training losses of every step against the training hours before it, each point the
+/// mean of [`STEP_PLOT_WINDOW`] consecutive steps: the curve of a run whose epochs are too
+/// long to draw one point each.
+pub fn draw_step_plot(steps: &[StepRow], path: &Path) -> Result<()> {
+    let mut hours = 0.0;
+    let elapsed: Vec<f64> = steps
+        .iter()
+        .map(|r| {
+            hours += r.seconds / 3600.0;
+            hours
+        })
+        .collect();
+    let losses: [(&str, fn(&StepRow) -> f32); 4] = [
+        ("total", |r| r.losses.total),
+        ("segmentation", |r| r.losses.segmentation),
+        ("depth", |r| r.losses.depth),
+        ("pose", |r| r.losses.pose),
+    ];
+    let colors = [
+        TRAIN_COLOR,
+        EXTRA_COLORS[0],
+        EXTRA_COLORS[1],
+        EXTRA_COLORS[2],
+    ];
+    let series: Vec<Series> = losses
+        .iter()
+        .zip(colors)
+        .map(|((name, loss), color)| Series {
+            name: (*name).into(),
+            color,
+            points: steps
+                .chunks(STEP_PLOT_WINDOW)
+                .zip(elapsed.chunks(STEP_PLOT_WINDOW))
+                .map(|(rows, t)| {
+                    let mean =
+                        rows.iter().map(|r| f64::from(loss(r))).sum::<f64>() / rows.len() as f64;
+                    (t[t.len() - 1], mean)
+                })
+                .collect(),
+            dots: false,
+        })
+        .collect();
+    let title = format!("Training losses, mean of {STEP_PLOT_WINDOW} steps");
+    line_chart(
+        path,
+        &title,
+        "training hours",
+        "loss",
+        &series,
+        (720, 420),
+        false,
+    )
+}
+
+/// The metrics of `rows` (`evaluations.csv`: one row per evaluation of a checkpoint, `split`
+/// naming the test set) against the training hours of the checkpoint: mIoU, pixel accuracy
+/// and depth AbsRel, one line per test set and metric.
+pub fn draw_evaluation_plot(rows: &[MetricsRow], path: &Path) -> Result<()> {
+    let mut sets: Vec<&str> = rows.iter().map(|r| r.split.as_str()).collect();
+    sets.sort_unstable();
+    sets.dedup();
+    let palette = [
+        TRAIN_COLOR,
+        VALIDATION_COLOR,
+        EXTRA_COLORS[0],
+        EXTRA_COLORS[1],
+    ];
+    let mut series = Vec::new();
+    for (si, set) in sets.iter().enumerate() {
+        for (mi, metric) in ["miou", "pixel_acc", "depth_abs_rel"].iter().enumerate() {
+            let mut points: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(|r| r.split == *set)
+                .filter_map(|r| r.value(metric).map(|v| (r.seconds / 3600.0, v)))
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if points.is_empty() {
+                continue;
+            }
+            let base = palette[si % palette.len()];
+            // One hue per test set, darker for each further metric.
+            let shade = |c: u8| (f64::from(c) * (1.0 - 0.3 * mi as f64)) as u8;
+            series.push(Series {
+                name: format!("{metric} ({set})"),
+                color: RGBColor(shade(base.0), shade(base.1), shade(base.2)),
+                points,
+                dots: true,
+            });
+        }
+    }
+    line_chart(
+        path,
+        "Test sets: mIoU, pixel accuracy, AbsRel",
+        "training hours",
+        "value",
+        &series,
+        (720, 420),
+        false,
+    )
 }

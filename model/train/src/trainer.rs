@@ -32,7 +32,7 @@ use crate::eval::accumulator::MetricsAccumulator;
 use crate::eval::clips::{corruption_transform, run_model};
 use crate::eval::driver::{split_name, train_config_path_for};
 use crate::log::{self, MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
-use crate::plots::draw_run_plots;
+use crate::plots::{draw_evaluation_plot, draw_run_plots, draw_step_plot};
 use scenefilter_data::carla::{ClipDataset, Split};
 use scenefilter_data::loader::{shuffled_order, ClipLoader, LoaderConfig};
 use scenefilter_net::fast_train::{FastTrainer, TrainClip};
@@ -43,13 +43,26 @@ use scenefilter_net::SceneFilter;
 pub struct RunControl {
     /// Set (by a Ctrl-C handler) to stop after the current step with a checkpoint.
     pub stop: Arc<AtomicBool>,
-    /// Stop with a checkpoint once this many steps are done in total (tests, time budgets).
+    /// Stop with a checkpoint once this many steps are done in total.
     pub stop_after_steps: Option<u64>,
+    /// Stop with a checkpoint after the first step that ends this long after this call
+    /// started (a session's time budget; a run resumed later goes on from there).
+    pub stop_after: Option<std::time::Duration>,
     /// Draw a progress bar on stderr.
     pub progress: bool,
     /// Devices already opened (plain or autodiff), used instead of opening `config.devices`:
     /// for programs that hold their devices, and tests (two replicas on the one CPU).
     pub devices: Option<Vec<Device>>,
+}
+
+impl RunControl {
+    /// Whether the run should stop now, `global_step` steps done, this session started at
+    /// `session`.
+    fn stop_requested(&self, global_step: u64, session: Instant) -> bool {
+        self.stop.load(Ordering::SeqCst)
+            || self.stop_after_steps.is_some_and(|n| global_step >= n)
+            || self.stop_after.is_some_and(|d| session.elapsed() >= d)
+    }
 }
 
 /// How a run ended.
@@ -141,12 +154,26 @@ pub fn start(run: &Path, config: TrainConfig, control: &RunControl) -> Result<Ru
     )
 }
 
-/// Continues run `run` from its latest checkpoint; `epochs` (if given) replaces the number
-/// of epochs (to train longer than first planned).
-pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result<RunOutcome> {
+/// What a resumed run may change; everything else is the run's own `config.json`.
+#[derive(Clone, Debug, Default)]
+pub struct ResumeOptions {
+    /// Passes over the training split (to train longer than first planned).
+    pub epochs: Option<usize>,
+    /// Where the dataset is now: a run carried to another machine or session, its data
+    /// regenerated there from the same recipe (the clip order depends only on the seed, the
+    /// epoch and the clips found).
+    pub data: Option<PathBuf>,
+}
+
+/// Continues run `run` from its latest checkpoint, with `options` applied to its config (and
+/// saved there).
+pub fn resume(run: &Path, options: &ResumeOptions, control: &RunControl) -> Result<RunOutcome> {
     let mut config = TrainConfig::load(&config_path(run))?;
-    if let Some(e) = epochs {
+    if let Some(e) = options.epochs {
         config.epochs = e;
+    }
+    if let Some(data) = &options.data {
+        config.data = data.clone();
     }
     config.validate()?;
     let train = open_split(&config, Split::Train, config.max_train_clips)?;
@@ -165,7 +192,7 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         .into_iter()
         .filter(|r| r.step <= state.global_step)
         .collect();
-    if epochs.is_some() {
+    if options.epochs.is_some() || options.data.is_some() {
         config.save(&config_path(run))?;
     }
     train_loop(
@@ -182,6 +209,43 @@ pub fn resume(run: &Path, epochs: Option<usize>, control: &RunControl) -> Result
         devices,
         control,
     )
+}
+
+/// Draws the figures of run `run` again from its tables into `RUN/plots/`: the epoch curves
+/// (`metrics.csv`), the step curve (`steps.csv`, `training_steps.png`) and, where the run has
+/// them, its test-set evaluations (`evaluations.csv`, `evaluations.png`). Returns the files.
+pub fn redraw_plots(run: &Path) -> Result<Vec<PathBuf>> {
+    let dir = run.join("plots");
+    let metrics = log::read_metrics(&run.join("metrics.csv"))?;
+    let mut written = if metrics.is_empty() {
+        std::fs::create_dir_all(&dir).map_err(|e| io_error(&dir, e))?;
+        Vec::new()
+    } else {
+        draw_run_plots(&metrics, &dir)?
+    };
+    let steps = log::read_steps(&run.join("steps.csv"))?;
+    if !steps.is_empty() {
+        let path = dir.join("training_steps.png");
+        draw_step_plot(&steps, &path)?;
+        written.push(path);
+    }
+    let evaluations = log::read_metrics(&run.join(log::EVALUATIONS_FILE))?;
+    if !evaluations.is_empty() {
+        let path = dir.join("evaluations.png");
+        draw_evaluation_plot(&evaluations, &path)?;
+        written.push(path);
+    }
+    if written.is_empty() {
+        return Err(TrainError::Config {
+            field: "plot".into(),
+            reason: format!(
+                "{} holds no metrics.csv, steps.csv or {}",
+                run.display(),
+                log::EVALUATIONS_FILE
+            ),
+        });
+    }
+    Ok(written)
 }
 
 /// The autodiff devices `config.devices` of `config.backend` (the CPU by default), the main
@@ -363,6 +427,7 @@ fn train_loop(
     devices: Vec<Device>,
     control: &RunControl,
 ) -> Result<RunOutcome> {
+    let session = Instant::now();
     let train = Arc::new(train);
     let validation = Arc::new(validation);
     let transform = corruption_transform(config.corrupted, config.seed);
@@ -475,10 +540,7 @@ fn train_loop(
                 clips_done as f64 / dt.max(1e-9)
             ));
 
-            let stop_requested = control.stop.load(Ordering::SeqCst)
-                || control
-                    .stop_after_steps
-                    .is_some_and(|n| state.global_step >= n);
+            let stop_requested = control.stop_requested(state.global_step, session);
             let more_in_epoch = state.position < train.len();
             if stop_requested && more_in_epoch {
                 let name = format!("step_{:08}", state.global_step);
@@ -574,10 +636,7 @@ fn train_loop(
         state.train_metrics = MetricsAccumulator::new();
         let name = format!("epoch_{:04}", state.epoch);
         checkpoint_now(&model, &optimizer, &fast, &state, &steps, &name)?;
-        let stop_requested = control.stop.load(Ordering::SeqCst)
-            || control
-                .stop_after_steps
-                .is_some_and(|n| state.global_step >= n);
+        let stop_requested = control.stop_requested(state.global_step, session);
         if stop_requested && state.epoch < config.epochs {
             return Ok(RunOutcome::Stopped {
                 checkpoint: checkpoint::checkpoints_dir(run).join(name),

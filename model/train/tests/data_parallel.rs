@@ -17,7 +17,7 @@ use scenefilter_train::checkpoint::make_optimizer;
 use scenefilter_train::config::{Regime, TrainArgs, TrainConfig};
 use scenefilter_train::data_parallel::DataParallel;
 use scenefilter_train::log::read_steps;
-use scenefilter_train::trainer::{self, RunControl, RunOutcome};
+use scenefilter_train::trainer::{self, ResumeOptions, RunControl, RunOutcome};
 
 mod common;
 use common::{assert_same_losses, dataset, tiny_config};
@@ -228,7 +228,7 @@ fn a_two_device_run_takes_two_clips_a_step_and_resumes_exactly() {
         matches!(outcome, RunOutcome::Stopped { steps: 2, .. }),
         "{outcome:?}"
     );
-    let outcome = trainer::resume(&parts, None, &replicas).unwrap();
+    let outcome = trainer::resume(&parts, &ResumeOptions::default(), &replicas).unwrap();
     assert_eq!(outcome, RunOutcome::Finished { steps: 6 });
     let b = read_steps(&parts.join("steps.csv")).unwrap();
     assert_eq!(b.len(), 6);

@@ -10,8 +10,10 @@ use scenefilter_data::carla::Split;
 use scenefilter_data::palette::NUM_CLASSES;
 use scenefilter_train::config::{ModelPreset, Regime, TrainConfig};
 use scenefilter_train::eval::{evaluate, EvalOptions};
-use scenefilter_train::log::{read_metrics, read_steps, SPLIT_TRAIN, SPLIT_VALIDATION};
-use scenefilter_train::trainer::{self, RunControl, RunOutcome};
+use scenefilter_train::log::{
+    append_metrics, read_metrics, read_steps, EVALUATIONS_FILE, SPLIT_TRAIN, SPLIT_VALIDATION,
+};
+use scenefilter_train::trainer::{self, ResumeOptions, RunControl, RunOutcome};
 use scenefilter_train::TrainError;
 
 mod common;
@@ -189,17 +191,39 @@ fn an_interrupted_corrupted_e2e_run_resumes_exactly() {
         parts.join("checkpoints/step_00000002").is_dir(),
         "every-N-steps checkpoint"
     );
+    // A session's time budget, spent at once: one step, then a checkpoint. The data set
+    // moved meanwhile (a run carried to another machine), and the resume is told where.
+    let moved = tmp.path().join("data_moved");
+    std::fs::rename(&data, &moved).unwrap();
+    let control = RunControl {
+        stop_after: Some(std::time::Duration::ZERO),
+        ..RunControl::default()
+    };
+    let options = ResumeOptions {
+        data: Some(moved.clone()),
+        ..ResumeOptions::default()
+    };
+    let outcome = trainer::resume(&parts, &options, &control).unwrap();
+    assert!(
+        matches!(outcome, RunOutcome::Stopped { steps: 5, .. }),
+        "{outcome:?}"
+    );
+    let saved = TrainConfig::load(&parts.join("config.json")).unwrap();
+    assert_eq!(
+        saved.data, moved,
+        "the new data root is the run's from now on"
+    );
     // Ctrl-C path: the stop flag set before the next step.
     let control = RunControl::default();
     control
         .stop
         .store(true, std::sync::atomic::Ordering::SeqCst);
-    let outcome = trainer::resume(&parts, None, &control).unwrap();
+    let outcome = trainer::resume(&parts, &ResumeOptions::default(), &control).unwrap();
     assert!(
-        matches!(outcome, RunOutcome::Stopped { steps: 5, .. }),
+        matches!(outcome, RunOutcome::Stopped { steps: 6, .. }),
         "{outcome:?}"
     );
-    let outcome = trainer::resume(&parts, None, &quiet()).unwrap();
+    let outcome = trainer::resume(&parts, &ResumeOptions::default(), &quiet()).unwrap();
     assert_eq!(outcome, RunOutcome::Finished { steps: 12 });
 
     let a = read_steps(&whole.join("steps.csv")).unwrap();
@@ -225,6 +249,34 @@ fn an_interrupted_corrupted_e2e_run_resumes_exactly() {
     let first: f32 = a[..3].iter().map(|r| r.losses.total).sum();
     let last: f32 = a[9..].iter().map(|r| r.losses.total).sum();
     assert!(last < first, "{first} -> {last}");
+
+    // The figures are drawn again from the tables alone; an evaluation row adds its own.
+    std::fs::remove_dir_all(parts.join("plots")).unwrap();
+    let names = |files: Vec<PathBuf>| -> Vec<String> {
+        files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect()
+    };
+    let drawn = names(trainer::redraw_plots(&parts).unwrap());
+    assert!(drawn.contains(&"loss_total.png".to_string()), "{drawn:?}");
+    assert!(
+        drawn.contains(&"training_steps.png".to_string()),
+        "{drawn:?}"
+    );
+    assert!(!drawn.contains(&"evaluations.png".to_string()), "{drawn:?}");
+    let mut row = mb[mb.len() - 1].clone();
+    row.split = "test_in_style".into();
+    append_metrics(&parts.join(EVALUATIONS_FILE), row.clone()).unwrap();
+    append_metrics(&parts.join(EVALUATIONS_FILE), row).unwrap();
+    assert_eq!(
+        read_metrics(&parts.join(EVALUATIONS_FILE)).unwrap().len(),
+        2
+    );
+    let drawn = names(trainer::redraw_plots(&parts).unwrap());
+    assert!(drawn.contains(&"evaluations.png".to_string()), "{drawn:?}");
+    let err = trainer::redraw_plots(&tmp.path().join("no_run")).unwrap_err();
+    assert!(err.to_string().contains("no_run"), "{err}");
 }
 
 #[test]
@@ -298,12 +350,28 @@ fn bad_input_is_a_clear_error_and_loses_nothing() {
     let bytes = std::fs::read(&model_file).unwrap();
     std::fs::write(&model_file, &bytes[..bytes.len() / 3]).unwrap();
     let damaged = files_of(&run);
-    let err = trainer::resume(&run, Some(2), &quiet()).unwrap_err();
+    let err = trainer::resume(
+        &run,
+        &ResumeOptions {
+            epochs: Some(2),
+            ..Default::default()
+        },
+        &quiet(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("model.bpk"), "{err}");
     assert_eq!(files_of(&run), damaged, "a failed resume wrote nothing");
     std::fs::write(latest.join("optimizer.bpk"), b"not burnpack").unwrap();
     std::fs::write(&model_file, &bytes).unwrap();
-    let err = trainer::resume(&run, Some(2), &quiet()).unwrap_err();
+    let err = trainer::resume(
+        &run,
+        &ResumeOptions {
+            epochs: Some(2),
+            ..Default::default()
+        },
+        &quiet(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("optimizer.bpk"), "{err}");
     // Everything but the damaged checkpoint file is as it was.
     let after = files_of(&run);

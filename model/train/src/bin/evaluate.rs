@@ -10,12 +10,14 @@
 //! mIoU, AbsRel and position error (a build with `--features scenefilter-viz/rerun`).
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use scenefilter_data::carla::Split;
+use scenefilter_train::checkpoint::TrainerState;
 use scenefilter_train::eval::{default_weights_path, evaluate, per_class_table, EvalOptions};
+use scenefilter_train::log::{append_metrics, MetricsRow};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum SplitArg {
@@ -73,6 +75,27 @@ struct Cli {
     /// Compute backend: cpu (default), wgpu or cuda (a build with that feature).
     #[arg(long, default_value = "cpu")]
     backend: scenefilter_net::device::BackendKind,
+    /// Also add the model's scores as a row of this table (a run's `evaluations.csv`, which
+    /// `train --plot RUN` draws), with the training epoch, steps and seconds of the checkpoint
+    /// the weights come from (its `state.json`; zeros for weights outside a checkpoint).
+    #[arg(long, requires = "label")]
+    log: Option<PathBuf>,
+    /// The test set's name in that row (`test_in_style`, `test_heldout`, ...).
+    #[arg(long)]
+    label: Option<String>,
+}
+
+/// The training position of the checkpoint holding `weights`, if it is one.
+fn checkpoint_state(weights: &Path) -> Result<Option<TrainerState>> {
+    let path = weights.with_file_name("state.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let state =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    Ok(Some(state))
 }
 
 fn main() -> Result<()> {
@@ -117,6 +140,11 @@ fn main() -> Result<()> {
         )
         .expect("a valid template"),
     );
+    // Read before the evaluation so that a bad checkpoint fails before the long part.
+    let state = match &cli.log {
+        Some(_) => checkpoint_state(&weights)?,
+        None => None,
+    };
     let report = evaluate(&options, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
@@ -160,5 +188,21 @@ fn main() -> Result<()> {
         report.seconds,
         cli.out.join("report.json").display()
     );
+    if let (Some(log), Some(label)) = (&cli.log, &cli.label) {
+        let state = state.unwrap_or_default();
+        let row = MetricsRow::from_summary(
+            state.epoch,
+            label,
+            state.global_step,
+            state.total_seconds,
+            &report.model,
+        );
+        append_metrics(log, row)?;
+        println!(
+            "scores added to {} as {label}, step {}",
+            log.display(),
+            state.global_step
+        );
+    }
     Ok(())
 }

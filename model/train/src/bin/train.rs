@@ -5,10 +5,12 @@
 //! train pretrain --data ROOT --out RUN [--config FILE.json] [--corrupted] [--epochs N] ...
 //! train finetune --data ROOT --out RUN2 --init RUN/weights/last.bpk ...
 //! train e2e --corrupted --data ROOT --out RUN3 ...
-//! train --resume RUN [--epochs N]
+//! train --resume RUN [--epochs N] [--data ROOT] [--max-minutes M]
+//! train --plot RUN
 //! ```
-//! Ctrl-C stops after the current step with a checkpoint (`--resume` continues from it); a
-//! second Ctrl-C exits at once.
+//! Ctrl-C, `--max-steps` or `--max-minutes` stop after the current step with a checkpoint
+//! (`--resume` continues from it); a second Ctrl-C exits at once. `--plot` redraws a run's
+//! figures from its CSV tables.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,9 +36,16 @@ struct Cli {
     /// A TrainConfig JSON; options given on the command line override it.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Redraw RUN/plots/ from the run's CSV tables, and exit.
+    #[arg(long, conflicts_with_all = ["out", "resume"])]
+    plot: Option<PathBuf>,
     /// Stop (with a checkpoint) after this many steps in total.
     #[arg(long)]
     max_steps: Option<u64>,
+    /// Stop (with a checkpoint) after the first step that ends this many minutes after the
+    /// start of this command: one session's share of a long run.
+    #[arg(long)]
+    max_minutes: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -52,6 +61,18 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if let Some(run) = &cli.plot {
+        for path in trainer::redraw_plots(run)? {
+            println!("{}", path.display());
+        }
+        return Ok(());
+    }
+    let stop_after = match cli.max_minutes {
+        Some(m) if !(m.is_finite() && m >= 0.0) => {
+            bail!("--max-minutes must be a number of minutes >= 0, got {m}")
+        }
+        m => m.map(|m| std::time::Duration::from_secs_f64(m * 60.0)),
+    };
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -67,12 +88,17 @@ fn main() -> Result<()> {
     let control = RunControl {
         stop,
         stop_after_steps: cli.max_steps,
+        stop_after,
         progress: !cli.quiet,
         devices: None,
     };
     let started = std::time::Instant::now();
     let (run, outcome) = if let Some(run) = &cli.resume {
-        let outcome = trainer::resume(run, cli.overrides.epochs, &control)
+        let options = trainer::ResumeOptions {
+            epochs: cli.overrides.epochs,
+            data: cli.overrides.data.clone(),
+        };
+        let outcome = trainer::resume(run, &options, &control)
             .with_context(|| format!("resuming {}", run.display()))?;
         (run.clone(), outcome)
     } else {

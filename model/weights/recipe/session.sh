@@ -1,0 +1,129 @@
+#!/usr/bin/env bash
+# One session of the long training run behind the shipped weights. The run lives in the
+# repository (model/weights/run/: its config, its tables and its latest checkpoint, weights
+# plus Adam state), so a run is not limited to one sitting: each session regenerates the data
+# (deterministic), resumes the run for its share of time, writes the new state back, scores it
+# on the test towns and redraws the curves. Commit model/weights/run/ afterwards; the next
+# session goes on from there.
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/../../.." && pwd)"
+RECIPE="$ROOT/model/weights/recipe"
+RUN_KEPT="$ROOT/model/weights/run"
+
+usage() {
+    cat <<USAGE
+Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
+                                       [--new-stage CONFIG.json] [--no-eval]
+
+  --minutes M          train for at most M minutes this session (default 60); the run
+                       stops after the step that passes it, with a checkpoint
+  --data DIR           where the generated data sets go (default: \$SCENEFILTER_DATA, else
+                       ~/.cache/scenefilter/data); regenerated only when the recipe changed
+  --work DIR           scratch run directory (default: DIR/run-work)
+  --new-stage CONFIG   start a new run from CONFIG, initialised from the kept run's latest
+                       weights (or from the shipped weights when no run is kept yet)
+  --no-eval            skip the test-town scores after training
+
+Steps: build (release) -> data (recipe/data.sh) -> train --resume (or start) ->
+write model/weights/run/ back -> evaluate on the test towns -> train --plot.
+USAGE
+}
+
+MINUTES=60
+DATA="${SCENEFILTER_DATA:-$HOME/.cache/scenefilter/data}"
+WORK=""
+NEW_STAGE=""
+EVAL=1
+while [ $# -gt 0 ]; do
+    case "$1" in
+        -h|--help) usage; exit 0 ;;
+        --minutes) MINUTES="$2"; shift ;;
+        --data) DATA="$2"; shift ;;
+        --work) WORK="$2"; shift ;;
+        --new-stage) NEW_STAGE="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
+        --no-eval) EVAL=0 ;;
+        *) echo "session.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
+    esac
+    shift
+done
+WORK="${WORK:-$DATA/run-work}"
+BIN="$ROOT/target/release"
+
+step() { printf '\n== %s (%s)\n' "$1" "$(date -u +%H:%M:%S)"; }
+
+step "build"
+(cd "$ROOT" && cargo build --release --locked -p scenefilter-train --bin synth --bin train --bin evaluate)
+
+step "data"
+bash "$RECIPE/data.sh" "$DATA"
+
+# The scratch run: the kept run copied out, or a new one.
+rm -rf "$WORK"
+if [ -n "$NEW_STAGE" ]; then
+    if [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
+        # The finished stage's tables stay in the repository (small), its checkpoint does not.
+        n=$(find "$ROOT/model/weights/run-history" -mindepth 1 -maxdepth 1 2>/dev/null | wc -l)
+        archive="$ROOT/model/weights/run-history/$(printf '%02d' $((n + 1)))"
+        mkdir -p "$archive"
+        cp "$RUN_KEPT"/*.csv "$RUN_KEPT/config.json" "$archive/"
+        latest=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["name"])' \
+            "$RUN_KEPT/checkpoints/latest.json")
+        init="$RUN_KEPT/checkpoints/$latest/model.bpk"
+    else
+        init="$ROOT/model/weights/scenefilter_default.bpk"
+    fi
+    step "train: new stage $(basename "$NEW_STAGE") from $init"
+    "$BIN/train" --config "$NEW_STAGE" --data "$DATA/train" --init "$init" --out "$WORK" \
+        --max-minutes "$MINUTES" --quiet
+elif [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
+    step "train: resume the kept run for $MINUTES min"
+    mkdir -p "$(dirname "$WORK")"
+    cp -r "$RUN_KEPT" "$WORK"
+    "$BIN/train" --resume "$WORK" --data "$DATA/train" --max-minutes "$MINUTES" --quiet
+else
+    echo "session.sh: no run kept in $RUN_KEPT; start one with --new-stage $RECIPE/<stage>.json" >&2
+    exit 2
+fi
+
+step "keep: the run's state back into model/weights/run/"
+latest=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["name"])' \
+    "$WORK/checkpoints/latest.json")
+rm -rf "$RUN_KEPT.new"
+mkdir -p "$RUN_KEPT.new/checkpoints"
+cp "$WORK/config.json" "$RUN_KEPT.new/"
+for table in steps.csv metrics.csv evaluations.csv; do
+    [ -f "$WORK/$table" ] && cp "$WORK/$table" "$RUN_KEPT.new/"
+done
+cp -r "$WORK/checkpoints/$latest" "$RUN_KEPT.new/checkpoints/"
+cp "$WORK/checkpoints/latest.json" "$RUN_KEPT.new/checkpoints/"
+# The run's data root is this machine's; the next session passes its own.
+python3 - "$RUN_KEPT.new/config.json" <<'PY'
+import json, sys
+path = sys.argv[1]
+config = json.load(open(path))
+config["data"] = "DATA"
+json.dump(config, open(path, "w"), indent=2)
+PY
+rm -rf "$RUN_KEPT.old"
+[ -d "$RUN_KEPT" ] && mv "$RUN_KEPT" "$RUN_KEPT.old"
+mv "$RUN_KEPT.new" "$RUN_KEPT"
+rm -rf "$RUN_KEPT.old"
+
+if [ "$EVAL" = 1 ]; then
+    weights="$RUN_KEPT/checkpoints/$latest/model.bpk"
+    read -r height width < <(python3 -c 'import json,sys; c=json.load(open(sys.argv[1])); print(c["height"], c["width"])' \
+        "$RUN_KEPT/config.json")
+    for set in test_in_style test_heldout; do
+        step "evaluate $latest on $set at ${height}x${width}"
+        "$BIN/evaluate" --data "$DATA/$set" --split test --weights "$weights" \
+            --height "$height" --width "$width" \
+            --clip-frames 20 --clip-stride 20 --stats-clips 16 \
+            --out "$DATA/eval/$set" --log "$RUN_KEPT/evaluations.csv" --label "$set"
+    done
+fi
+
+step "plot"
+"$BIN/train" --plot "$RUN_KEPT"
+cp "$RUN_KEPT/plots/"*.png "$ROOT/model/weights/pictures/" 2>/dev/null || true
+rm -rf "$RUN_KEPT/plots"
+echo "session.sh: done; commit model/weights/run/ and model/weights/pictures/"
