@@ -6,7 +6,13 @@
     pip install torch
     python3 model/benches/pytorch_step.py            # streaming step, 256x512, batch 1
     python3 model/benches/pytorch_step.py --train    # training step on a 6-frame clip
+    python3 model/benches/pytorch_step.py --train --per-frame   # the same, stepping frame by frame
     python3 model/benches/pytorch_step.py --device cuda [--train]   # on the GPU
+
+`--train` runs the clip as `forward_sequence` does (encoder and heads batched over the clip,
+BatchNorm statistics of the clip); `--train --per-frame` steps the streaming `step` frame by
+frame in training mode (state carried, BatchNorm statistics per frame), sums the frames'
+losses and runs one backward: the same work, and on a 2-core CPU the faster form of the two.
 
 Eager mode, `torch.set_num_threads(2)` by default. On `--device cuda` each timed step ends
 with `torch.cuda.synchronize()` and reads its outputs back to the host, as bench_step does.
@@ -119,9 +125,20 @@ class SceneFilter(nn.Module):
         return seg.reshape(b, t, -1, H, W), depth.reshape(b, t, 1, H, W), pose * mask
 
 
+def losses(seg, depth, pose, seg_t, depth_t, pose_t, with_pose):
+    """Cross-entropy, log-depth L1 and (where `with_pose`) pose MSE, as `LossConfig::new()`."""
+    loss = F.cross_entropy(seg, seg_t)
+    loss = loss + (depth_t.clamp(min=1e-3).log() - depth.clamp(min=1e-3).log()).abs().mean()
+    if with_pose:
+        d = (pose - pose_t) ** 2
+        loss = loss + d[..., :3].mean() + d[..., 3:].mean()
+    return loss
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--train", action="store_true")
+    p.add_argument("--per-frame", action="store_true", help="with --train: step frame by frame")
     p.add_argument("--height", type=int, default=256)
     p.add_argument("--width", type=int, default=512)
     p.add_argument("--clip", type=int, default=6)
@@ -144,7 +161,10 @@ def main():
     H, W = a.height, a.width
     model = SceneFilter(mode="transposed" if a.transposed else "bilinear").to(dev)
     params = sum(p.numel() for p in model.parameters())
-    print(f"pytorch {torch.__version__} | {H}x{W} | {'train' if a.train else 'step'} | threads {a.threads} | {dev}")
+    if a.per_frame and not a.train:
+        raise SystemExit("--per-frame is a form of --train")
+    form = ("train per frame" if a.per_frame else "train") if a.train else "step"
+    print(f"pytorch {torch.__version__} | {H}x{W} | {form} | threads {a.threads} | {dev}")
     if not a.train:
         model.eval()
         iters = a.iters or 30
@@ -178,12 +198,16 @@ def main():
         times = []
         for i in range(min(a.warmup, 1) + iters):
             t0 = time.perf_counter()
-            seg, depth, pose = model.forward_sequence(frames, flows)
-            l_seg = F.cross_entropy(seg.reshape(t, 22, H, W), seg_t.reshape(t, H, W))
-            l_dep = (depth_t.clamp(min=1e-3).log() - depth.clamp(min=1e-3).log()).abs().mean()
-            d = (pose[:, 1:] - pose_t[:, 1:]) ** 2
-            l_pose = d[..., :3].mean() + d[..., 3:].mean()
-            loss = l_seg + l_dep + l_pose
+            if a.per_frame:
+                state, loss = (None, None, 0), 0.0
+                for k in range(t):
+                    (seg, depth, pose), state = model.step(state, frames[:, k], flows[:, k])
+                    loss = loss + losses(seg, depth, pose, seg_t[:, k], depth_t[:, k], pose_t[:, k], k > 0)
+            else:
+                seg, depth, pose = model.forward_sequence(frames, flows)
+                seg, depth = seg.reshape(t, 22, H, W), depth.reshape(t, 1, H, W)
+                loss = losses(seg, depth, pose[0, 1:], seg_t.reshape(t, H, W), depth_t.reshape(t, 1, H, W),
+                              pose_t[0, 1:], True)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -192,7 +216,8 @@ def main():
             print(f"train step {i}: {ms:.0f} ms (loss {loss.item():.3f})")
             if i >= min(a.warmup, 1):
                 times.append(ms)
-        result = {"ms_per_train_step": statistics.median(times), "clip_frames": t, "params": params}
+        result = {"ms_per_train_step": statistics.median(times), "clip_frames": t, "params": params,
+                  "per_frame": a.per_frame}
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     result.update({"backend": f"pytorch-{torch.__version__}", "device": str(dev), "height": H, "width": W,
                    "iters": iters})

@@ -11,9 +11,7 @@ use scenefilter_net::backend::{
 };
 use scenefilter_net::loss::{LossConfig, Targets};
 use scenefilter_net::weights;
-use scenefilter_net::{
-    FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State, UpsampleMode,
-};
+use scenefilter_net::{CpuEngine, CpuState, SceneFilter, SceneFilterConfig, State, UpsampleMode};
 
 fn random_clip(b: usize, t: usize, h: usize, w: usize, device: &Device) -> (Tensor<5>, Tensor<5>) {
     let frames = Tensor::random([b, t, 3, h, w], Distribution::Uniform(0.0, 1.0), device);
@@ -330,20 +328,21 @@ fn plain_buffers_of_the_wrong_length_are_refused() {
 }
 
 #[test]
-fn the_fast_cpu_path_gives_the_outputs_of_the_burn_step() {
+fn the_cpu_engine_gives_the_outputs_of_the_burn_step() {
     let device = default_device();
     let configs = [
         SceneFilterConfig::tiny(5),
         SceneFilterConfig::tiny(5).with_upsample(UpsampleMode::TransposedConv),
         SceneFilterConfig::tiny(5).with_pretrain(true),
         SceneFilterConfig::seed(),
+        SceneFilterConfig::seed().with_pretrain(true),
     ];
     for config in configs {
         let model = with_trained_statistics(config.init(&device).unwrap(), &device);
-        let fast = FastSceneFilter::from_model(&model);
+        let fast = CpuEngine::from_model(&model);
         let (h, w) = (32, 64);
         let mut state = State::new();
-        let mut fast_state = FastState::new();
+        let mut fast_state = CpuState::new();
         for t in 0..3 {
             let frame = Tensor::<4>::random([1, 3, h, w], Distribution::Uniform(0.0, 1.0), &device);
             let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-3.0, 3.0), &device);

@@ -4,13 +4,13 @@
 //! `{"ms_per_frame":..,"fps":..,"params":..,"peak_rss_mb":..}` (or `"ms_per_train_step"`), plus
 //! the backend and sizes.
 //!
-//! With `--train` the burn autodiff step and the fast step (`net::fast_train`) alternate on the
-//! same clip (`--burn-only` / `--fast-only` run one of them); the JSON reports both medians and
-//! `ms_per_train_step` is the fast one. Peak RSS covers the whole process: measure one path
-//! alone (`--fast-only`) for its memory.
+//! With `--train` the burn autodiff step and the CPU engine's step (`net::cpu::CpuTrainer`)
+//! alternate on the same clip (`--burn-only` / `--cpu-only` run one of them); the JSON reports
+//! both medians and `ms_per_train_step` is the CPU engine's. Peak RSS covers the whole process:
+//! measure one path alone (`--cpu-only`) for its memory.
 //!
 //! `--backend wgpu|cuda` (a build with that feature) runs burn's path on that device instead
-//! (the fast paths are CPU-only): the streaming step from weights made on the CPU, then two
+//! (the CPU engine runs on the CPU only): the streaming step from weights made on the CPU, then two
 //! steps of the same input on the CPU and the device, whose largest absolute output difference
 //! (pose, depth, logits) the JSON reports as `max_abs_diff_vs_cpu`; with `--train`, burn
 //! autodiff steps on the device, then the same steps on the CPU (unless `--no-cpu-check`), the
@@ -28,10 +28,10 @@ use burn::tensor::Distribution;
 use clap::Parser;
 use scenefilter_net::agreement::{max_rel_loss_diff, step_agreement, to_device, train_losses};
 use scenefilter_net::backend::{backend_name, default_device};
+use scenefilter_net::cpu::{CpuTrainer, TrainClip};
 use scenefilter_net::device::BackendKind;
-use scenefilter_net::fast_train::{FastTrainer, TrainClip};
 use scenefilter_net::loss::{LossConfig, Targets};
-use scenefilter_net::{FastSceneFilter, FastState, SceneFilterConfig, State, UpsampleMode};
+use scenefilter_net::{CpuEngine, CpuState, SceneFilterConfig, State, UpsampleMode};
 
 #[derive(Parser, Debug)]
 #[command(about = "Time a streaming step (or a training step) of the scenefilter network")]
@@ -60,12 +60,13 @@ struct Args {
     /// Pretrain mode (recurrent filters bypassed).
     #[arg(long)]
     pretrain: bool,
-    /// Time only the burn step (skip the fast CPU path).
+    /// Time only the burn step (skip the CPU engine).
     #[arg(long)]
     burn_only: bool,
-    /// Time only the fast CPU path (skip the burn step, e.g. for profiling).
-    #[arg(long, conflicts_with = "burn_only")]
-    fast_only: bool,
+    /// Time only the CPU engine (skip the burn step, e.g. for profiling); `--fast-only` is its
+    /// old name.
+    #[arg(long, alias = "fast-only", conflicts_with = "burn_only")]
+    cpu_only: bool,
     /// Compute backend: cpu (default), wgpu or cuda (burn's path; built with that feature).
     #[arg(long, default_value = "cpu")]
     backend: BackendKind,
@@ -146,8 +147,8 @@ fn main() -> Result<()> {
     let classes = config.num_classes();
     if !args.backend.is_cpu() {
         ensure!(
-            !args.fast_only,
-            "--fast-only runs the fast CPU path, which a {} backend does not have (it runs \
+            !args.cpu_only,
+            "--cpu-only runs the CPU engine, which a {} backend does not have (it runs \
              burn's step)",
             args.backend
         );
@@ -180,7 +181,7 @@ fn main() -> Result<()> {
         let flow = Tensor::<4>::random([1, 2, h, w], Distribution::Uniform(-2.0, 2.0), &device);
         let mut state = State::new();
         let mut times = Vec::with_capacity(iters);
-        let burn_iters = if args.fast_only {
+        let burn_iters = if args.cpu_only {
             0
         } else {
             args.warmup + iters
@@ -207,17 +208,17 @@ fn main() -> Result<()> {
             );
             (ms, min)
         });
-        // The fast CPU path (net::fast) on the same weights and inputs, interleaved warm-up.
+        // The CPU engine on the same weights and inputs, interleaved warm-up.
         let (ms, min, path, im2col_ms) = if args.burn_only {
             let (ms, min) = burn.expect("the burn step ran");
             (ms, min, "burn", None)
         } else {
-            let fast = FastSceneFilter::from_model(&model);
+            let fast = CpuEngine::from_model(&model);
             let im2col = fast.clone().with_winograd(false);
             let frame_v = scenefilter_net::backend::tensor_to_vec(frame.clone()).0;
             let flow_v = scenefilter_net::backend::tensor_to_vec(flow.clone()).0;
             // Both variants alternate step by step, so machine load hits them alike.
-            let (mut fast_state, mut im2col_state) = (FastState::new(), FastState::new());
+            let (mut fast_state, mut im2col_state) = (CpuState::new(), CpuState::new());
             let (mut fast_times, mut im2col_times) = (Vec::new(), Vec::new());
             for i in 0..args.warmup + iters {
                 for (net, state, times) in [
@@ -238,9 +239,9 @@ fn main() -> Result<()> {
                 (median(times.to_vec()), min)
             };
             let (im2col_ms, im2col_min) = summary(&im2col_times);
-            println!("fast step, im2col convs: median {im2col_ms:.1} ms, min {im2col_min:.1} ms over {iters}");
+            println!("cpu engine step, im2col convs: median {im2col_ms:.1} ms, min {im2col_min:.1} ms over {iters}");
             let (ms, min) = summary(&fast_times);
-            println!("fast step: median {ms:.1} ms, min {min:.1} ms over {iters}");
+            println!("cpu engine step: median {ms:.1} ms, min {min:.1} ms over {iters}");
             (ms, min, "fast", Some(im2col_ms))
         };
         print_json(
@@ -275,7 +276,7 @@ fn main() -> Result<()> {
         };
         let loss_config = LossConfig::new();
         let mut optimizer = AdamConfig::new().init();
-        // The fast step (net::fast_train) on the same clip, from the same initial weights.
+        // The CPU engine's step on the same clip, from the same initial weights.
         let plain = |x: Tensor<5>| scenefilter_net::backend::tensor_to_vec(x).0;
         let (images_v, flows_v) = (plain(frames.clone()), plain(flows.clone()));
         let depth_v = plain(targets.depth.clone());
@@ -297,13 +298,13 @@ fn main() -> Result<()> {
             pose: &pose_v,
         };
         let mut fast = (!args.burn_only)
-            .then(|| FastTrainer::new(&model, loss_config.clone(), 1e-5))
+            .then(|| CpuTrainer::new(&model, loss_config.clone(), 1e-5))
             .transpose()?;
         let warmup = args.warmup.min(1);
         let (mut times, mut fast_times) = (Vec::with_capacity(iters), Vec::new());
         // Alternated step by step, so machine load hits both alike.
         for i in 0..warmup + iters {
-            if !args.fast_only {
+            if !args.cpu_only {
                 let start = Instant::now();
                 let out = model.forward_sequence(frames.clone(), flows.clone())?;
                 let losses = loss_config.compute(&out, &targets)?;
@@ -320,7 +321,7 @@ fn main() -> Result<()> {
                 let start = Instant::now();
                 let total = fast.step(&clip, 3e-4)?.total;
                 let ms = start.elapsed().as_secs_f64() * 1e3;
-                println!("fast train step {i}: {ms:.0} ms (loss {total:.3})");
+                println!("cpu engine train step {i}: {ms:.0} ms (loss {total:.3})");
                 if i >= warmup {
                     fast_times.push(ms);
                 }

@@ -1,43 +1,33 @@
-//! The fast CPU training step of [`SceneFilter`]: a hand-written forward with saved activations
-//! and backward for this fixed network, batch 1 (one clip of T frames), on plain `f32` CHW
-//! buffers and the kernels of the inference path ([`super::kernels`]: Winograd / banded
-//! im2col + sgemm), then Adam. It computes what burn autodiff computes for
+//! The CPU engine's training step of [`SceneFilter`], batch 1 (one clip of T frames): the
+//! [`Plan`]'s forward frame by frame with a recording [`Tape`] per frame, the clip's
+//! segmentation decoder (training-mode BatchNorm over the clip), the losses ([`super::loss`]),
+//! the backward walking the plan in reverse (last frame first, through time for both
+//! recurrences), then Adam ([`super::adam`]). It computes what burn autodiff computes for
 //! `forward_sequence` + `LossConfig::compute` + `AdamConfig` (tests check every gradient and
-//! the losses against burn's), about 4x faster on this CPU.
-//!
-//! - [`params`]: the network's tensors as named buffers, read from and written back into the
-//!   burn module (so weights are still saved as a `SceneFilter`);
-//! - [`forward`]: the parameter layout, the convs of a step, the training forward;
-//! - [`layers`]: forward and backward of each layer kind;
-//! - [`backward`]: the network's backward (through time for both recurrences);
-//! - [`loss`]: the three losses and their gradients;
-//! - [`adam`]: burn's Adam on buffers.
+//! the losses against burn's).
 //!
 //! Supported: both pretrain settings, bilinear upsampling (the default; a `TransposedConv`
 //! network is refused with an error naming the burn step), every [`LossConfig`] option.
 //!
 //! ```ignore
-//! let mut trainer = FastTrainer::new(&model, LossConfig::new(), 1e-8)?;
+//! let mut trainer = CpuTrainer::new(&model, LossConfig::new(), 1e-8)?;
 //! let losses = trainer.step(&clip, 1e-3)?;            // forward, backward, Adam
 //! let model = trainer.write_into(model);               // the burn module with the new weights
 //! ```
 
-pub mod adam;
-pub mod backward;
-pub mod forward;
-pub mod layers;
-pub mod loss;
-pub mod params;
-
-#[cfg(test)]
-mod tests;
-
+use super::adam::Adam;
+use super::engine::{argmax_classes, check_len, check_size};
+use super::loss::losses_and_grads;
+use super::network::{
+    depth_clamp, frame_backward, frame_forward, seg_train_backward, seg_train_forward, Carries,
+    CpuState, FrameGrads, Seg,
+};
+use super::ops::{Tape, Weights};
+use super::params::ParamStore;
+use super::plan::Plan;
 use crate::error::{ModelError, Result};
 use crate::loss::{LossConfig, LossValues};
 use crate::scene_filter::SceneFilter;
-
-pub use adam::Adam;
-pub use params::ParamStore;
 
 /// One training clip (batch 1) as plain row-major buffers.
 #[derive(Clone, Copy, Debug)]
@@ -60,24 +50,31 @@ pub struct TrainClip<'a> {
     pub pose: &'a [f32],
 }
 
-/// The network's tensors, Adam's state and the loss settings of a fast training run.
+/// The network's tensors, Adam's state and the loss settings of a training run.
 #[derive(Clone, Debug)]
-pub struct FastTrainer {
+pub struct CpuTrainer {
     store: ParamStore,
-    layout: forward::Layout,
+    plan: Plan,
     loss: LossConfig,
     adam: Adam,
     classes: usize,
-    downsampling: usize,
 }
 
-impl FastTrainer {
+impl CpuTrainer {
     /// A trainer starting from `model`'s weights and BatchNorm statistics, with fresh Adam
     /// state of `adam_epsilon` (burn's default is 1e-5).
     pub fn new(model: &SceneFilter, loss: LossConfig, adam_epsilon: f32) -> Result<Self> {
         let store = ParamStore::from_model(model);
-        let layout = forward::Layout::new(model, &store)?;
-        let classes = layout.seg_classifier.cout;
+        let plan = Plan::new(model, &store)?;
+        if !plan.bilinear() {
+            return Err(ModelError::Config {
+                field: "cpu",
+                reason: "the CPU training step supports bilinear upsampling only (the default); \
+                         train a TransposedConv network with the burn step"
+                    .into(),
+            });
+        }
+        let classes = plan.classifier.conv.cout;
         if let Some(w) = &loss.class_weights {
             if w.len() != classes {
                 return Err(ModelError::Config {
@@ -89,11 +86,10 @@ impl FastTrainer {
         let adam = Adam::new(adam_epsilon, store.values.len());
         Ok(Self {
             store,
-            layout,
+            plan,
             loss,
             adam,
             classes,
-            downsampling: model.downsampling(),
         })
     }
 
@@ -117,7 +113,7 @@ impl FastTrainer {
         self.adam.to_bytes()
     }
 
-    /// Restores Adam's moments from [`FastTrainer::adam_bytes`]; `Err` with the reason when
+    /// Restores Adam's moments from [`CpuTrainer::adam_bytes`]; `Err` with the reason when
     /// they do not belong to this network.
     pub fn load_adam_bytes(&mut self, bytes: &[u8]) -> std::result::Result<(), String> {
         let mut adam = self.adam.clone();
@@ -146,38 +142,19 @@ impl FastTrainer {
     /// Whether tensor `i` is trained by this network (not a BatchNorm buffer, not the
     /// bypassed ConvLSTM of pretrain mode).
     pub fn is_trained(&self, i: usize) -> bool {
-        let bypassed = self.layout.pretrain && self.store.names[i].starts_with("geometric_filter.");
+        let bypassed = self.plan.pretrain && self.store.names[i].starts_with("geometric_filter.");
         !self.store.is_buffer(i) && !bypassed
     }
 
     fn check(&self, clip: &TrainClip) -> Result<()> {
         let (t, h, w) = (clip.frames, clip.height, clip.width);
-        let k = self.downsampling;
-        if t == 0 || h == 0 || w == 0 || !h.is_multiple_of(k) || !w.is_multiple_of(k) {
-            return Err(ModelError::Shape {
-                name: "clip",
-                expected: format!("T >= 1 frames with H and W positive multiples of {k}"),
-                actual: vec![t, h, w],
-            });
-        }
+        check_size("clip", vec![t, h, w], [h, w], self.plan.downsampling)?;
         let hw = h * w;
-        let lens = [
-            ("clip.images", clip.images.len(), 3 * hw),
-            ("clip.flows", clip.flows.len(), 2 * hw),
-            ("clip.depth", clip.depth.len(), hw),
-            ("clip.class_ids", clip.class_ids.len(), hw),
-            ("clip.pose", clip.pose.len(), 6),
-        ];
-        for (name, len, per_frame) in lens {
-            if len != t * per_frame {
-                return Err(ModelError::DataLength {
-                    name,
-                    len,
-                    shape: vec![t, per_frame],
-                    needed: t * per_frame,
-                });
-            }
-        }
+        check_len("clip.images", clip.images.len(), vec![t, 3 * hw])?;
+        check_len("clip.flows", clip.flows.len(), vec![t, 2 * hw])?;
+        check_len("clip.depth", clip.depth.len(), vec![t, hw])?;
+        check_len("clip.class_ids", clip.class_ids.len(), vec![t, hw])?;
+        check_len("clip.pose", clip.pose.len(), vec![t, 6])?;
         let ignore = self.loss.ignore_index;
         if let Some(&bad) = clip
             .class_ids
@@ -208,25 +185,98 @@ impl FastTrainer {
         outputs: bool,
     ) -> Result<(LossValues, Vec<Vec<f32>>, ClipOutputs)> {
         self.check(clip)?;
-        let net = forward::Net::new(&self.layout, &self.store);
-        let saved = forward::forward(&self.layout, &net, &mut self.store, clip);
-        let (lo, hi) = forward::depth_clamp();
-        let (values, out) = loss::losses_and_grads(
+        let (t, size) = (clip.frames, [clip.height, clip.width]);
+        let hw_in = size[0] * size[1];
+        let plan = &self.plan;
+        let convs = plan.prepare(&self.store.values, true);
+        let wt = Weights {
+            vals: &self.store.values,
+            convs: &convs,
+        };
+        let mut state = CpuState::new();
+        let (mut tapes, mut frames) = (Vec::with_capacity(t), Vec::with_capacity(t));
+        for f in 0..t {
+            let mut tape = Tape::new(true);
+            let (frame, flow) = (
+                &clip.images[f * 3 * hw_in..][..3 * hw_in],
+                &clip.flows[f * 2 * hw_in..][..2 * hw_in],
+            );
+            frames.push(frame_forward(
+                plan,
+                wt,
+                &mut state,
+                frame,
+                flow,
+                size,
+                (Seg::Defer, true),
+                &mut tape,
+            ));
+            tapes.push(tape);
+        }
+        let hw = state.dims;
+        let up0 = frames
+            .iter_mut()
+            .map(|o| o.up0.take().expect("the shared upsampled features"))
+            .collect();
+        let (logits, seg, bn_stats) = seg_train_forward(plan, wt, up0, hw);
+        let depth_pre: Vec<Vec<f32>> = frames
+            .iter_mut()
+            .map(|o| std::mem::take(&mut o.depth_pre))
+            .collect();
+        let depth: Vec<Vec<f32>> = frames.iter().map(|o| o.depth.clone()).collect();
+        let pose: Vec<[f32; 6]> = frames.iter().map(|o| o.pose).collect();
+        let (lo, hi) = depth_clamp();
+        let (values, out) = losses_and_grads(
             &self.loss,
-            &saved.logits,
+            &logits,
             self.classes,
             clip.class_ids,
-            &saved.depth_pre,
-            &saved.depth,
+            &depth_pre,
+            &depth,
             lo,
             hi,
             clip.depth,
-            &saved.pose,
+            &pose,
             clip.pose,
         );
-        let grads = backward::backward(&self.layout, &net, &self.store, clip, &saved, out);
+        let mut grads = self.store.zeros_like();
+        let mut g_up0 = seg_train_backward(plan, wt, out.logits, seg, hw, &mut grads);
+        let mut carry = Carries::default();
+        let frame_grads = out.depth_pre.into_iter().zip(out.pose).zip(g_up0.drain(..));
+        for (f, ((depth_pre, pose), up0)) in frame_grads.enumerate().rev() {
+            frame_backward(
+                plan,
+                wt,
+                FrameGrads {
+                    depth_pre,
+                    pose,
+                    up0,
+                },
+                size,
+                &mut carry,
+                &mut tapes[f],
+                &mut grads,
+            );
+        }
+        for (bn, mean, var) in bn_stats {
+            let m = bn.momentum as f32;
+            for (i, stat) in [(bn.mean, mean), (bn.var, var)] {
+                self.store.values[i]
+                    .iter_mut()
+                    .zip(&stat)
+                    .for_each(|(r, &v)| *r = *r * (1.0 - m) + v * m);
+            }
+        }
         let outputs = if outputs {
-            ClipOutputs::from_saved(&saved, self.classes)
+            let class_ids = logits
+                .iter()
+                .flat_map(|l| argmax_classes(l, self.classes))
+                .collect();
+            ClipOutputs {
+                class_ids,
+                depth_m: depth.concat(),
+                pose,
+            }
         } else {
             ClipOutputs::default()
         };
@@ -265,28 +315,4 @@ pub struct ClipOutputs {
     pub depth_m: Vec<f32>,
     /// Relative pose per frame (frame 0 zeros).
     pub pose: Vec<[f32; 6]>,
-}
-
-impl ClipOutputs {
-    fn from_saved(saved: &forward::Saved, classes: usize) -> Self {
-        let mut class_ids = Vec::new();
-        for logits in &saved.logits {
-            let hw = logits.len() / classes;
-            class_ids.extend((0..hw).map(|p| {
-                let (mut best, mut best_v) = (0usize, logits[p]);
-                for c in 1..classes {
-                    if logits[c * hw + p] > best_v {
-                        best = c;
-                        best_v = logits[c * hw + p];
-                    }
-                }
-                best.min(255) as u8
-            }));
-        }
-        Self {
-            class_ids,
-            depth_m: saved.depth.concat(),
-            pose: saved.pose.clone(),
-        }
-    }
 }

@@ -1,4 +1,4 @@
-//! The fast training step against burn autodiff on the same clip: losses, the gradient of
+//! The CPU engine's training step against burn autodiff on the same clip: losses, the gradient of
 //! every parameter (relative 1e-3), the BatchNorm running statistics and the Adam update.
 
 use std::collections::HashMap;
@@ -7,7 +7,7 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 
-use super::{FastTrainer, TrainClip};
+use super::{CpuTrainer, TrainClip};
 use crate::backend::{default_device, int_tensor_from_vec, tensor_from_vec, tensor_to_vec};
 use crate::loss::{LossConfig, LossValues, Targets};
 use crate::scene_filter::{SceneFilter, SceneFilterConfig};
@@ -203,7 +203,7 @@ fn before_batch_norm(name: &str) -> bool {
 
 /// Compares every gradient; returns how many tensors were compared.
 fn assert_grads_equal(
-    trainer: &FastTrainer,
+    trainer: &CpuTrainer,
     fast: &[Vec<f32>],
     burn: &HashMap<String, Option<Vec<f32>>>,
 ) -> usize {
@@ -251,7 +251,7 @@ fn check_against_burn(config: SceneFilterConfig, loss: LossConfig, h: usize, w: 
     let classes = config.num_classes();
     let model = seeded_model(&config, &device, 5);
     let clip = OwnedClip::random(t, h, w, classes, 7);
-    let mut trainer = FastTrainer::new(&model, loss.clone(), 1e-5).unwrap();
+    let mut trainer = CpuTrainer::new(&model, loss.clone(), 1e-5).unwrap();
     let (burn_values, burn_grads) = burn_losses_and_grads(&model, &clip, &loss, &device);
     let (values, grads) = trainer.forward_backward(&clip.view()).unwrap();
     assert_losses_equal(&values, &burn_values);
@@ -270,18 +270,22 @@ fn check_against_burn(config: SceneFilterConfig, loss: LossConfig, h: usize, w: 
 }
 
 #[test]
-fn fast_train_gradients_equal_burn_autodiff() {
+fn cpu_train_gradients_equal_burn_autodiff() {
     check_against_burn(SceneFilterConfig::tiny(5), LossConfig::new(), 32, 64, 3);
 }
 
 #[test]
-fn fast_train_gradients_equal_burn_for_the_seed_config() {
-    // The shipped structure at full width (Winograd in every conv but the RGB one), small input.
-    check_against_burn(SceneFilterConfig::seed(), LossConfig::new(), 32, 64, 2);
+fn cpu_train_gradients_equal_burn_for_the_seed_config_with_and_without_pretrain() {
+    // The PyTorch original's structure at full width (Winograd in every conv but the RGB one),
+    // small input, over 3 frames so both recurrences carry gradients two steps back.
+    for pretrain in [false, true] {
+        let config = SceneFilterConfig::seed().with_pretrain(pretrain);
+        check_against_burn(config, LossConfig::new(), 32, 64, 3);
+    }
 }
 
 #[test]
-fn fast_train_gradients_equal_burn_in_pretrain_mode_with_all_loss_options() {
+fn cpu_train_gradients_equal_burn_in_pretrain_mode_with_all_loss_options() {
     let loss = LossConfig::new()
         .with_segmentation_weight(0.7)
         .with_depth_weight(1.3)
@@ -300,13 +304,13 @@ fn fast_train_gradients_equal_burn_in_pretrain_mode_with_all_loss_options() {
 }
 
 #[test]
-fn fast_train_adam_steps_equal_burn_and_write_back_into_the_module() {
+fn cpu_train_adam_steps_equal_burn_and_write_back_into_the_module() {
     let device = default_device().autodiff();
     let config = SceneFilterConfig::tiny(4);
     let mut model = seeded_model(&config, &device, 9);
     let loss = LossConfig::new();
     let clip = OwnedClip::random(3, 32, 64, 4, 11);
-    let mut trainer = FastTrainer::new(&model, loss.clone(), 1e-5).unwrap();
+    let mut trainer = CpuTrainer::new(&model, loss.clone(), 1e-5).unwrap();
     let mut optimizer = AdamConfig::new().init();
     let lr = 1e-3;
     let before = values_of(&model);
@@ -360,17 +364,17 @@ fn fast_train_adam_steps_equal_burn_and_write_back_into_the_module() {
 }
 
 #[test]
-fn fast_train_refuses_transposed_upsampling_and_bad_clips() {
+fn cpu_train_refuses_transposed_upsampling_and_bad_clips() {
     let device = default_device();
     let model = SceneFilterConfig::tiny(3)
         .with_upsample(UpsampleMode::TransposedConv)
         .init(&device)
         .unwrap();
-    let err = FastTrainer::new(&model, LossConfig::new(), 1e-5).unwrap_err();
+    let err = CpuTrainer::new(&model, LossConfig::new(), 1e-5).unwrap_err();
     assert!(err.to_string().contains("bilinear"), "{err}");
 
     let model = SceneFilterConfig::tiny(3).init(&device).unwrap();
-    let mut trainer = FastTrainer::new(&model, LossConfig::new(), 1e-5).unwrap();
+    let mut trainer = CpuTrainer::new(&model, LossConfig::new(), 1e-5).unwrap();
     let mut clip = OwnedClip::random(2, 32, 64, 3, 1);
     clip.ids[5] = 3;
     let err = trainer.forward_backward(&clip.view()).unwrap_err();

@@ -1,9 +1,10 @@
 //! The parameters of a [`SceneFilter`] as plain row-major `f32` buffers, named by their module
 //! path (`encoder.convs.0.weight`, `seg_decoder.stages.1.norm.running_var`, ...), read out of
-//! the burn module with a visitor and written back into it with a mapper, so the fast trainer
-//! works on buffers and the weights are still saved as the burn module.
+//! the burn module with a visitor and written back into it with a mapper, so the CPU engine
+//! works on buffers and the weights are still saved as the burn module. The plan
+//! ([`super::plan`]) finds a tensor by its parameter id, the one weight mapping.
 
-use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::prelude::*;
 
 use crate::backend::tensor_to_vec;
@@ -20,6 +21,8 @@ pub struct ParamStore {
     pub shapes: Vec<Vec<usize>>,
     /// Values of each tensor, row-major.
     pub values: Vec<Vec<f32>>,
+    /// Parameter id of each tensor.
+    pub ids: Vec<ParamId>,
 }
 
 impl ParamStore {
@@ -53,9 +56,17 @@ impl ParamStore {
             .iter()
             .position(|n| n == name)
             .ok_or_else(|| ModelError::Config {
-                field: "fast_train",
+                field: "cpu",
                 reason: format!("the network has no tensor {name}"),
             })
+    }
+
+    /// Index of the tensor with parameter id `id`.
+    pub fn at(&self, id: &ParamId) -> usize {
+        self.ids
+            .iter()
+            .position(|i| i == id)
+            .expect("every parameter of the module was read into the store")
     }
 
     /// Whether tensor `i` is a BatchNorm running statistic (a buffer, not trained).
@@ -97,6 +108,7 @@ impl ModuleVisitor for Reader {
         self.store.names.push(self.path.join("."));
         self.store.shapes.push(shape.to_vec());
         self.store.values.push(values);
+        self.store.ids.push(param.id);
     }
 }
 
