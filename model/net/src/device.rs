@@ -3,8 +3,8 @@
 //! was looked for.
 //!
 //! Cargo features only make a backend *available* (`--features wgpu`, `--features cuda`); the
-//! CPU (burn-flex) stays the default. The fast CPU paths (`net::FastSceneFilter`,
-//! `net::fast_train`) run on plain buffers on the CPU, so a GPU backend means burn's path:
+//! CPU (burn-flex) stays the default. The CPU engine (`net::cpu`: `CpuEngine`, `CpuTrainer`)
+//! runs on plain buffers on the CPU, so a GPU backend means burn's path:
 //! `SceneFilter::step` for inference, burn autodiff for training.
 //!
 //! Opening a device is checked before anything runs on it: wgpu through its fallible

@@ -76,7 +76,8 @@ impl SceneFilterConfig {
         Self::scaled(num_classes, 8, [8, 16, 16], 2, 32, 32)
     }
 
-    /// The original's structure with a quarter to a half of its widths (the shipped weights):
+    /// The original's structure with a quarter to a half of its widths (an earlier default's
+    /// preset; the weights in `model/weights/` are the `seed` config):
     /// encoder 16/32, ConvLSTM 32, decoders 16/16, motion encoder 32, camera encoder
     /// 32/64/64 pooled to 4x4, LSTM 128, camera decoder 64.
     pub fn small(num_classes: usize) -> Self {
