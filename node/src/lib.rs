@@ -20,6 +20,7 @@ pub mod offline;
 pub mod outputs;
 pub mod params;
 pub mod pipeline;
+pub mod qos;
 pub mod slot;
 pub mod summary;
 pub mod sync;

@@ -1,0 +1,206 @@
+//! The node's inputs: the camera (raw or compressed), the flow, camera_info and the reset
+//! topic, each received on tokio, deserialised, paired by stamp and handed to the
+//! [`LatestSlot`](crate::slot::LatestSlot); the receive side never waits on inference.
+
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use futures::StreamExt;
+use ros2_client::{MessageTypeName, Name, Node, QosProfile, Subscription};
+use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
+use serde::{Deserialize, Serialize};
+
+use super::{lock, Shared};
+use crate::params::{CommandLine, ImageTransport, NodeParams};
+use crate::pipeline::WarnLimiter;
+use crate::qos;
+use crate::ros_context::type_name;
+
+/// `std_msgs/msg/Empty` as DDS carries it (one placeholder byte).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Empty {
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// Creates topic `name` (resolved and remapped as the command line says).
+pub(super) fn topic(
+    node: &mut Node,
+    cl: &CommandLine,
+    name: &str,
+    type_name: MessageTypeName,
+    q: &QosProfile,
+) -> anyhow::Result<(rustdds::Topic, String)> {
+    let resolved = cl.resolve_topic(name);
+    let ros_name = Name::parse(&resolved)
+        .map_err(|e| anyhow::anyhow!("topic `{resolved}` (from `{name}`): {e:?}"))?;
+    let t = node
+        .create_topic(&ros_name, type_name, q)
+        .map_err(|e| anyhow::anyhow!("topic `{resolved}`: {e:?}"))?;
+    Ok((t, resolved))
+}
+
+/// Subscribes to topic `name`; returns the subscription and the resolved name.
+fn subscribe<M: 'static>(
+    node: &mut Node,
+    cl: &CommandLine,
+    name: &str,
+    type_name: MessageTypeName,
+    q: &QosProfile,
+) -> anyhow::Result<(Subscription<M>, String)> {
+    let (t, resolved) = topic(node, cl, name, type_name, q)?;
+    let sub = node
+        .create_subscription::<M>(&t, None)
+        .map_err(|e| anyhow::anyhow!("subscribe {resolved}: {e:?}"))?;
+    Ok((sub, resolved))
+}
+
+/// The camera: raw, or image_transport's `compressed` on `camera_topic/compressed`.
+enum CameraSubscription {
+    Raw(Subscription<Image>),
+    Compressed(Subscription<CompressedImage>),
+}
+
+/// The node's inputs, with their resolved names.
+pub(super) struct Inputs {
+    camera: (CameraSubscription, String),
+    flow: (Subscription<Image>, String),
+    info: (Subscription<CameraInfo>, String),
+    reset: (Subscription<Empty>, String),
+}
+
+impl Inputs {
+    pub(super) fn subscribe(
+        node: &mut Node,
+        cl: &CommandLine,
+        p: &NodeParams,
+    ) -> anyhow::Result<Self> {
+        let input_qos = qos::profile(p.input_reliable, p.input_qos_depth);
+        let camera = p.image_transport.topic(&cl.resolve_topic(&p.camera_topic));
+        let camera = match p.image_transport {
+            ImageTransport::Raw => {
+                let (s, n) = subscribe(node, cl, &camera, type_name::<Image>(), &input_qos)?;
+                (CameraSubscription::Raw(s), n)
+            }
+            ImageTransport::Compressed => {
+                let tn = type_name::<CompressedImage>();
+                let (s, n) = subscribe(node, cl, &camera, tn, &input_qos)?;
+                (CameraSubscription::Compressed(s), n)
+            }
+        };
+        Ok(Inputs {
+            camera,
+            flow: subscribe(node, cl, &p.flow_topic, type_name::<Image>(), &input_qos)?,
+            info: subscribe(
+                node,
+                cl,
+                &p.camera_info_topic,
+                type_name::<CameraInfo>(),
+                &input_qos,
+            )?,
+            reset: subscribe(
+                node,
+                cl,
+                &p.reset_topic,
+                MessageTypeName::new("std_msgs", "Empty"),
+                &qos::reliable(10),
+            )?,
+        })
+    }
+
+    /// The resolved camera and flow topics.
+    pub(super) fn names(&self) -> (&str, &str) {
+        (&self.camera.1, &self.flow.1)
+    }
+
+    /// The receive side, until an input stream ends: each loop only deserialises, pairs
+    /// and hands over.
+    pub(super) async fn receive(&self, shared: &Shared) {
+        let flow = receive(
+            shared,
+            (&self.flow.0, &self.flow.1),
+            Some("flow_undecodable"),
+            |img| {
+                let stamp = img.header.stamp.to_nanos();
+                let ready = lock(&shared.sync).push_flow(stamp, img, Instant::now());
+                ready.into_iter().for_each(|p| {
+                    shared.slot.put(p);
+                });
+                Ok(())
+            },
+        );
+        let info = receive(shared, (&self.info.0, &self.info.1), None, |info| {
+            tracing::trace!("camera_info {}x{}", info.width, info.height);
+            *lock(&shared.camera_info) = Some(info);
+            Ok(())
+        });
+        let reset = receive(shared, (&self.reset.0, &self.reset.1), None, |_| {
+            tracing::info!("reset requested on {}", self.reset.1);
+            shared.reset.store(true, Ordering::Release);
+            Ok(())
+        });
+        tokio::select! {
+            _ = receive_camera(shared, &self.camera) => tracing::warn!("camera stream ended"),
+            _ = flow => tracing::warn!("flow stream ended"),
+            _ = info => {},
+            _ = reset => {},
+        }
+    }
+}
+
+/// A refused input message: the cause it is counted under, and why.
+type Refusal = (&'static str, String);
+
+/// Runs `handle` on each message of `sub`. A message that does not deserialise (counted
+/// under `undecodable` when given, else ignored) or that `handle` refuses is a counted
+/// rejection with a rate-limited warning naming `topic`.
+async fn receive<M: 'static + serde::de::DeserializeOwned>(
+    shared: &Shared,
+    (sub, topic): (&Subscription<M>, &str),
+    undecodable: Option<&'static str>,
+    mut handle: impl FnMut(M) -> Result<(), Refusal>,
+) {
+    let mut warn = WarnLimiter::new(Duration::from_secs(10));
+    let mut stream = std::pin::pin!(sub.async_stream());
+    while let Some(item) = stream.next().await {
+        let refused = match item {
+            Ok((msg, _)) => handle(msg).err(),
+            Err(e) => undecodable.map(|cause| (cause, format!("{e:?}"))),
+        };
+        if let Some((cause, why)) = refused {
+            *lock(&shared.receive_rejects).entry(cause).or_insert(0) += 1;
+            warn.warn(cause, &format_args!("{topic}: {why}"));
+        }
+    }
+}
+
+/// The camera stream into the synchroniser.
+async fn receive_camera(shared: &Shared, (sub, topic): &(CameraSubscription, String)) {
+    let on_camera = |img: Image| {
+        lock(&shared.diagnostics).input();
+        let stamp = img.header.stamp.to_nanos();
+        let ready = lock(&shared.sync).push_camera(stamp, img, Instant::now());
+        ready.into_iter().for_each(|p| {
+            shared.slot.put(p);
+        });
+    };
+    let undecodable = Some("camera_undecodable");
+    match sub {
+        CameraSubscription::Raw(sub) => {
+            receive(shared, (sub, topic), undecodable, |img| {
+                on_camera(img);
+                Ok(())
+            })
+            .await
+        }
+        // A bad or truncated file is a counted rejection, as bad CDR is.
+        CameraSubscription::Compressed(sub) => {
+            receive(shared, (sub, topic), undecodable, |msg| {
+                let img = scenefilter_msgs::compressed::decode(&msg)
+                    .map_err(|e| ("camera_compressed_undecodable", e.to_string()))?;
+                on_camera(img);
+                Ok(())
+            })
+            .await
+        }
+    }
+}
