@@ -1,0 +1,313 @@
+//! scenefilter-flow: dense optical flow between two camera frames on the CPU.
+//!
+//! The method is DIS, Dense Inverse Search (Kroeger, Timofte, Dai, Van Gool, ECCV 2016):
+//! on an image pyramid, coarse to fine, each level (1) finds the displacement of
+//! overlapping square patches by inverse-compositional Gauss-Newton on a mean-normalised
+//! SSD (`patch`), starting from the coarser level's flow or an initial guess, (2) makes
+//! a dense field from the patches, each pixel a weighted average of the patches that cover
+//! it, weighted by how well each explains that pixel, and (3) optionally refines
+//! it variationally (brightness and gradient constancy, smoothness, robust penalties,
+//! red-black SOR: `variational`). Rows of patches and pixels run in parallel on rayon's
+//! pool.
+//!
+//! The flow follows the dataset's convention (`scenefilter_data::FlowField`): planar
+//! `[2,H,W]` (all u, then all v) on the **current** frame's grid, `flow(p) = p - q` where
+//! `q` is where the point seen at `p` was in the previous frame. An optional initial guess
+//! in the same convention (the previous frame's flow, or a rigid flow from depth and
+//! ego-motion) is tried beside the pyramid's own estimate in every patch.
+//!
+//! ```
+//! use scenefilter_flow::{DisConfig, DisFlow, Gray};
+//! let (w, h) = (64, 48);
+//! let tex = |x: f32, y: f32| 128.0 + 60.0 * (0.31 * x).sin() * (0.23 * y).cos() + 40.0 * (0.11 * x + 0.17 * y).sin();
+//! let prev = Gray::from_fn(w, h, |x, y| tex(x, y));
+//! // Everything moves 2 px right: the point at p in `cur` was at p - (2, 0).
+//! let cur = Gray::from_fn(w, h, |x, y| tex(x - 2.0, y));
+//! let flow = DisFlow::new(DisConfig::default()).compute(&prev, &cur, None).unwrap();
+//! let (u, v) = flow.at(32, 24);
+//! assert!((u - 2.0).abs() < 0.2 && v.abs() < 0.2, "{u} {v}");
+//! ```
+
+pub mod image;
+pub(crate) mod patch;
+pub(crate) mod variational;
+
+pub use image::Gray;
+pub use variational::RefineConfig;
+
+/// What is wrong with the inputs of [`DisFlow::compute`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FlowError {
+    #[error("{what}: {found} values for a {width}x{height} image, expected {expected}")]
+    DataLength {
+        what: &'static str,
+        width: usize,
+        height: usize,
+        expected: usize,
+        found: usize,
+    },
+    #[error("{what}: empty image ({width}x{height})")]
+    Empty {
+        what: &'static str,
+        width: usize,
+        height: usize,
+    },
+    #[error(
+        "frames of different size: previous {prev_width}x{prev_height}, current \
+         {cur_width}x{cur_height}"
+    )]
+    SizeMismatch {
+        prev_width: usize,
+        prev_height: usize,
+        cur_width: usize,
+        cur_height: usize,
+    },
+    #[error("initial flow is {found_width}x{found_height}, the frames are {width}x{height}")]
+    InitSize {
+        width: usize,
+        height: usize,
+        found_width: usize,
+        found_height: usize,
+    },
+}
+
+/// A dense flow field, planar `[2,H,W]`: all u (rightward) then all v (downward), in
+/// pixels, on the current frame's grid, `p - (where p was in the previous frame)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Flow {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Flow {
+    pub fn zeros(width: usize, height: usize) -> Flow {
+        Flow {
+            width,
+            height,
+            data: vec![0.0; 2 * width * height],
+        }
+    }
+
+    /// Wraps planar `[2,H,W]` values, checking their count.
+    pub fn from_planar(width: usize, height: usize, data: Vec<f32>) -> Result<Flow, FlowError> {
+        if data.len() != 2 * width * height {
+            return Err(FlowError::DataLength {
+                what: "flow",
+                width,
+                height,
+                expected: 2 * width * height,
+                found: data.len(),
+            });
+        }
+        Ok(Flow {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// (u, v) at column `x`, row `y`.
+    pub fn at(&self, x: usize, y: usize) -> (f32, f32) {
+        let i = y * self.width + x;
+        (self.data[i], self.data[self.width * self.height + i])
+    }
+
+    /// The u plane and the v plane.
+    pub fn planes(&self) -> (&[f32], &[f32]) {
+        self.data.split_at(self.width * self.height)
+    }
+
+    /// Interleaved (u, v) pairs, as a 32FC2 image stores them.
+    pub fn interleaved(&self) -> Vec<f32> {
+        let (u, v) = self.planes();
+        u.iter().zip(v).flat_map(|(&a, &b)| [a, b]).collect()
+    }
+}
+
+/// Settings of [`DisFlow`]; the presets mirror OpenCV's in spirit, `default()` is the
+/// accuracy the node uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisConfig {
+    /// The finest pyramid level computed (0: full resolution; 1: half, then upsampled).
+    pub finest_scale: usize,
+    /// The coarsest level; `None`: chosen so that it is about 4 patches wide.
+    pub coarsest_scale: Option<usize>,
+    /// Side of the square patches in pixels.
+    pub patch_size: usize,
+    /// Distance between neighbouring patches (less than `patch_size`: they overlap).
+    pub patch_stride: usize,
+    /// Gauss-Newton iterations per patch.
+    pub gd_iterations: usize,
+    /// Passes in which each patch also tries its neighbours' displacements (half the
+    /// Gauss-Newton iterations each).
+    pub propagation_passes: usize,
+    /// Variational refinement on every level (`fixed_point_iterations` 0: none).
+    pub refine: RefineConfig,
+}
+
+impl Default for DisConfig {
+    fn default() -> Self {
+        DisConfig::medium()
+    }
+}
+
+impl DisConfig {
+    /// Quarter resolution: the cheapest useful flow.
+    pub fn ultrafast() -> Self {
+        DisConfig {
+            finest_scale: 2,
+            propagation_passes: 2,
+            gd_iterations: 12,
+            ..DisConfig::medium()
+        }
+    }
+
+    /// Half resolution.
+    pub fn fast() -> Self {
+        DisConfig {
+            finest_scale: 1,
+            gd_iterations: 12,
+            ..DisConfig::medium()
+        }
+    }
+
+    /// Full resolution. The variational refinement is off: on generated driving frames it
+    /// raised the EPE (model/flow/README.md).
+    pub fn medium() -> Self {
+        DisConfig {
+            finest_scale: 0,
+            coarsest_scale: None,
+            patch_size: 8,
+            patch_stride: 4,
+            gd_iterations: 16,
+            propagation_passes: 8,
+            refine: RefineConfig {
+                fixed_point_iterations: 0,
+                ..RefineConfig::default()
+            },
+        }
+    }
+
+    /// [`DisConfig::medium`] with the variational refinement on (5 fixed-point iterations of
+    /// 5 SOR sweeps).
+    pub fn refined() -> Self {
+        DisConfig {
+            refine: RefineConfig::default(),
+            ..DisConfig::medium()
+        }
+    }
+}
+
+/// The flow estimator (its settings; it keeps no state between calls).
+#[derive(Debug, Clone)]
+pub struct DisFlow {
+    config: DisConfig,
+}
+
+impl DisFlow {
+    pub fn new(config: DisConfig) -> Self {
+        DisFlow { config }
+    }
+
+    pub fn config(&self) -> &DisConfig {
+        &self.config
+    }
+
+    /// Flow of `cur` from `prev` (see the crate docs for the convention); `init`, in the same
+    /// convention and size, is tried as a guess in every patch of every level.
+    pub fn compute(&self, prev: &Gray, cur: &Gray, init: Option<&Flow>) -> Result<Flow, FlowError> {
+        check_inputs(prev, cur, init)?;
+        let cfg = &self.config;
+        let (w, h) = (cur.width, cur.height);
+        let coarsest = cfg
+            .coarsest_scale
+            .unwrap_or_else(|| auto_coarsest(w, h, cfg.patch_size))
+            .max(cfg.finest_scale);
+        // DIS's own direction: for each pixel p of `cur`, the displacement d with
+        // prev(p + d) = cur(p); the dataset's flow is -d.
+        let pyr_cur = image::pyramid(cur, coarsest);
+        let pyr_prev = image::pyramid(prev, coarsest);
+        let init_d = init.map(|f| image::Field::from_flow_negated(f));
+        let mut d: Option<image::Field> = None;
+        for level in (cfg.finest_scale..=coarsest).rev() {
+            let (i0, i1) = (&pyr_cur[level], &pyr_prev[level]);
+            let prior = match d.take() {
+                Some(coarser) => coarser.upsample_to(i0.width, i0.height),
+                None => image::Field::zeros(i0.width, i0.height),
+            };
+            let guess = init_d.as_ref().map(|f| f.resample_to(i0.width, i0.height));
+            let (gx, gy) = i0.gradients();
+            let patches = patch::inverse_search(
+                &patch::Images {
+                    i0,
+                    i1,
+                    gx: &gx,
+                    gy: &gy,
+                },
+                &prior,
+                guess.as_ref(),
+                cfg,
+            );
+            let mut dense = patch::densify(i0, i1, &patches);
+            variational::refine(i0, i1, &mut dense, &cfg.refine);
+            d = Some(dense);
+        }
+        let d = d.expect("at least one level").upsample_to(w, h);
+        Ok(d.into_flow_negated())
+    }
+}
+
+/// The coarsest level at which the image is still about 4 patches across (OpenCV's rule).
+fn auto_coarsest(w: usize, h: usize, patch: usize) -> usize {
+    let ratio = w.max(h) as f64 / (4.0 * patch as f64);
+    if ratio <= 1.0 {
+        return 0;
+    }
+    let mut level = (ratio.log2() + 0.5).floor() as usize;
+    // Keep the coarsest level at least one patch in each direction.
+    while level > 0 && (w >> level < patch || h >> level < patch) {
+        level -= 1;
+    }
+    level
+}
+
+fn check_inputs(prev: &Gray, cur: &Gray, init: Option<&Flow>) -> Result<(), FlowError> {
+    for (what, g) in [("previous frame", prev), ("current frame", cur)] {
+        if g.width == 0 || g.height == 0 {
+            return Err(FlowError::Empty {
+                what,
+                width: g.width,
+                height: g.height,
+            });
+        }
+    }
+    if (prev.width, prev.height) != (cur.width, cur.height) {
+        return Err(FlowError::SizeMismatch {
+            prev_width: prev.width,
+            prev_height: prev.height,
+            cur_width: cur.width,
+            cur_height: cur.height,
+        });
+    }
+    if let Some(f) = init {
+        if (f.width, f.height) != (cur.width, cur.height) {
+            return Err(FlowError::InitSize {
+                width: cur.width,
+                height: cur.height,
+                found_width: f.width,
+                found_height: f.height,
+            });
+        }
+        if f.data.len() != 2 * f.width * f.height {
+            return Err(FlowError::DataLength {
+                what: "initial flow",
+                width: f.width,
+                height: f.height,
+                expected: 2 * f.width * f.height,
+                found: f.data.len(),
+            });
+        }
+    }
+    Ok(())
+}
