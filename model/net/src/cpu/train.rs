@@ -20,7 +20,7 @@ use super::engine::{argmax_classes, check_len, check_size};
 use super::loss::losses_and_grads;
 use super::network::{
     depth_clamp, frame_backward, frame_forward, seg_train_backward, seg_train_forward, Carries,
-    CpuState, FrameGrads, Seg,
+    CpuState, FrameGrads, FrameOut, Seg,
 };
 use super::ops::{Tape, Weights};
 use super::params::ParamStore;
@@ -185,35 +185,14 @@ impl CpuTrainer {
         outputs: bool,
     ) -> Result<(LossValues, Vec<Vec<f32>>, ClipOutputs)> {
         self.check(clip)?;
-        let (t, size) = (clip.frames, [clip.height, clip.width]);
-        let hw_in = size[0] * size[1];
+        let size = [clip.height, clip.width];
         let plan = &self.plan;
         let convs = plan.prepare(&self.store.values, true);
         let wt = Weights {
             vals: &self.store.values,
             convs: &convs,
         };
-        let mut state = CpuState::new();
-        let (mut tapes, mut frames) = (Vec::with_capacity(t), Vec::with_capacity(t));
-        for f in 0..t {
-            let mut tape = Tape::new(true);
-            let (frame, flow) = (
-                &clip.images[f * 3 * hw_in..][..3 * hw_in],
-                &clip.flows[f * 2 * hw_in..][..2 * hw_in],
-            );
-            frames.push(frame_forward(
-                plan,
-                wt,
-                &mut state,
-                frame,
-                flow,
-                size,
-                (Seg::Defer, true),
-                &mut tape,
-            ));
-            tapes.push(tape);
-        }
-        let hw = state.dims;
+        let (mut frames, mut tapes, hw) = forward_frames(plan, wt, clip);
         let up0 = frames
             .iter_mut()
             .map(|o| o.up0.take().expect("the shared upsampled features"))
@@ -259,12 +238,11 @@ impl CpuTrainer {
             );
         }
         for (bn, mean, var) in bn_stats {
+            // As burn: running = (1 - momentum) running + momentum batch.
             let m = bn.momentum as f32;
             for (i, stat) in [(bn.mean, mean), (bn.var, var)] {
-                self.store.values[i]
-                    .iter_mut()
-                    .zip(&stat)
-                    .for_each(|(r, &v)| *r = *r * (1.0 - m) + v * m);
+                let running = self.store.values[i].iter_mut().zip(&stat);
+                running.for_each(|(r, &v)| *r = *r * (1.0 - m) + v * m);
             }
         }
         let outputs = if outputs {
@@ -304,6 +282,29 @@ impl CpuTrainer {
         }
         Ok((values, out))
     }
+}
+
+/// The clip's frames forward, each recording on its tape: their outputs, the tapes, and the
+/// features' size.
+fn forward_frames(
+    plan: &Plan,
+    wt: Weights,
+    clip: &TrainClip,
+) -> (Vec<FrameOut>, Vec<Tape>, [usize; 2]) {
+    let (size, hw_in) = ([clip.height, clip.width], clip.height * clip.width);
+    let mut state = CpuState::new();
+    let (mut frames, mut tapes) = (Vec::new(), Vec::new());
+    for f in 0..clip.frames {
+        let mut tape = Tape::new(true);
+        let frame = &clip.images[f * 3 * hw_in..][..3 * hw_in];
+        let flow = &clip.flows[f * 2 * hw_in..][..2 * hw_in];
+        let want = (Seg::Defer, true);
+        frames.push(frame_forward(
+            plan, wt, &mut state, frame, flow, size, want, &mut tape,
+        ));
+        tapes.push(tape);
+    }
+    (frames, tapes, state.dims)
 }
 
 /// The outputs of a training forward on one clip, as plain buffers.
