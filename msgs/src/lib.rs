@@ -13,6 +13,7 @@ pub mod diagnostic_msgs;
 pub mod geometry;
 pub mod geometry_msgs;
 pub mod image;
+pub mod lifecycle_msgs;
 pub mod nav_msgs;
 pub mod rosgraph_msgs;
 pub mod sensor_msgs;

@@ -32,6 +32,10 @@ macro_rules! for_each_message_type {
             $crate::diagnostic_msgs::DiagnosticStatus,
             $crate::diagnostic_msgs::DiagnosticArray,
             $crate::sensor_msgs::CompressedImage,
+            $crate::lifecycle_msgs::State,
+            $crate::lifecycle_msgs::Transition,
+            $crate::lifecycle_msgs::TransitionDescription,
+            $crate::lifecycle_msgs::TransitionEvent,
         ] }
     };
 }
