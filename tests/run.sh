@@ -13,6 +13,12 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 
 # Independent implementations the tests compare against (PyPI).
 python3 -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
+# ROS 2 Jazzy itself (rclpy, rcl, Fast DDS wheels) in a venv of its own, for the rclpy graph
+# beside the node (node/tests/node_rclpy.rs): 255 MB, about 40 s from an empty pip cache.
+JAZZY_VENV=tests/.venv-jazzy
+[ -x "$JAZZY_VENV/bin/python" ] || python3 -m venv "$JAZZY_VENV"
+"$JAZZY_VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+    -r tests/requirements-jazzy.txt
 
 cargo fetch --locked
 # Rerun logging is opt-in for users (heavy to build) but always tested.

@@ -177,10 +177,7 @@ impl<'a> Offline<'a> {
                 .with_warn_interval(Duration::from_secs_f64(params.warn_interval)),
             sync: Synchronizer::new(sync_config(&params.runtime)),
             sink: BagSink::create(out, cl, params)?,
-            frames: Frames {
-                odom: params.odom_frame.clone(),
-                camera: params.camera_frame.clone(),
-            },
+            frames: Frames::from_params(params),
             diagnostics: Diagnostics::new(
                 format!("{}: perception", cl.node_name),
                 cl.fully_qualified_name(),

@@ -1,5 +1,6 @@
 //! The ROS messages a processed frame becomes: `mono8` class ids, `rgb8` colours in the
-//! CARLA palette, `32FC1` depth in metres (REP-118), `PoseStamped` and `Odometry` in the
+//! CARLA palette, depth as `32FC1` metres or `16UC1` millimetres (REP-118, the
+//! `depth_encoding` parameter), `PoseStamped` and `Odometry` in the
 //! odom frame with the camera as child (REP-105), the twist from the relative motion over
 //! dt, and the `odom -> camera_link` transform.
 //!
@@ -18,14 +19,27 @@ use scenefilter_msgs::std_msgs::Header;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 use scenefilter_msgs::RosMessage;
 
-use crate::params::NodeParams;
+use crate::params::{DepthEncoding, NodeParams};
 use crate::pipeline::{FrameOutput, Wants};
 
-/// Frame names of the state outputs.
+/// How the outputs are labelled and encoded: the frame names of the state outputs and
+/// the depth image's encoding.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frames {
     pub odom: String,
     pub camera: String,
+    pub depth_encoding: DepthEncoding,
+}
+
+impl Frames {
+    /// `odom_frame`, `camera_frame`, `depth_encoding`.
+    pub fn from_params(p: &NodeParams) -> Self {
+        Frames {
+            odom: p.odom_frame.clone(),
+            camera: p.camera_frame.clone(),
+            depth_encoding: p.depth_encoding,
+        }
+    }
 }
 
 /// The node's outputs: the six of each frame, then `/diagnostics`.
@@ -259,20 +273,29 @@ pub struct OutputMessages {
 }
 
 impl OutputMessages {
-    /// Each message with its output, in the order of [`OUTPUTS`].
+    /// Each message with its output, what is cheap first: the state outputs, then the
+    /// images from the smallest to the largest (a reader short of buffer loses the last).
     pub fn into_messages(self) -> impl Iterator<Item = (Output, OutputMessage)> {
-        let images = [
+        let mut images: Vec<(Output, Image)> = [
             (Output::Segmentation, self.segmentation),
             (Output::SegmentationColor, self.segmentation_color),
             (Output::Depth, self.depth),
         ]
         .into_iter()
-        .filter_map(|(o, m)| m.map(|m| (o, OutputMessage::Image(m))));
-        images.chain([
+        .filter_map(|(o, m)| m.map(|m| (o, m)))
+        .collect();
+        images.sort_by_key(|(_, m)| m.data.len());
+        [
             (Output::Pose, OutputMessage::PoseStamped(self.pose)),
             (Output::Odom, OutputMessage::Odometry(self.odom)),
             (Output::Tf, OutputMessage::TFMessage(self.tf)),
-        ])
+        ]
+        .into_iter()
+        .chain(
+            images
+                .into_iter()
+                .map(|(o, m)| (o, OutputMessage::Image(m))),
+        )
     }
 }
 
@@ -337,11 +360,34 @@ pub fn segmentation_color_image(out: &FrameOutput) -> Option<Result<Image, Image
     })
 }
 
-/// `32FC1` depth in metres.
-pub fn depth_image(out: &FrameOutput) -> Option<Result<Image, ImageError>> {
-    out.depth
-        .as_ref()
-        .map(|d| image::from_float1(out.header.clone(), d))
+/// Depth: `32FC1` in metres, or `16UC1` in millimetres (REP-118: 0 where the depth is
+/// not finite or not positive; saturated at 65535 mm).
+pub fn depth_image(
+    out: &FrameOutput,
+    encoding: DepthEncoding,
+) -> Option<Result<Image, ImageError>> {
+    out.depth.as_ref().map(|d| match encoding {
+        DepthEncoding::Metres32F => image::from_float1(out.header.clone(), d),
+        DepthEncoding::Millimetres16U => {
+            let mm = image::Mono16Image::from_fn(d.width(), d.height(), |x, y| {
+                image::Luma([millimetres(d.get_pixel(x, y).0[0])])
+            });
+            image::encode(
+                out.header.clone(),
+                image::BufferRef::Mono16(&mm),
+                image::EncodeOptions::new(image::Encoding::U16C1),
+            )
+        }
+    })
+}
+
+/// Metres to REP-118 `16UC1` millimetres: 0 (no reading) unless finite and positive.
+fn millimetres(metres: f32) -> u16 {
+    if metres.is_finite() && metres > 0.0 {
+        (metres * 1000.0).round().min(f32::from(u16::MAX)) as u16
+    } else {
+        0
+    }
 }
 
 /// Linear (m/s) and angular (rad/s) velocity in the camera frame from the relative motion.
@@ -376,7 +422,7 @@ pub fn build(
             None
         },
         depth: if wants.contains(Output::Depth) {
-            depth_image(out).transpose()?
+            depth_image(out, frames.depth_encoding).transpose()?
         } else {
             None
         },
@@ -412,5 +458,15 @@ mod tests {
         }
         assert_eq!(OutputSet::ALL.images_left_out(), 0);
         assert_eq!(OutputSet::NONE.images_left_out(), 3);
+    }
+
+    #[test]
+    fn millimetres_follow_rep_118() {
+        assert_eq!(millimetres(1.2345), 1235);
+        assert_eq!(millimetres(0.0), 0);
+        assert_eq!(millimetres(-1.0), 0);
+        assert_eq!(millimetres(f32::NAN), 0);
+        assert_eq!(millimetres(f32::INFINITY), 0);
+        assert_eq!(millimetres(1000.0), u16::MAX);
     }
 }

@@ -8,7 +8,7 @@ use scenefilter_msgs::image::{self, BufferRef, EncodeOptions, Encoding, FlowImag
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_node::outputs::{self, Frames, OutputSet};
-use scenefilter_node::params::{CommandLine, OutputSize};
+use scenefilter_node::params::{CommandLine, DepthEncoding, OutputSize};
 use scenefilter_node::pipeline::{
     load_model, FlowUse, Pipeline, PipelineConfig, Reject, ResetCause, Wants,
 };
@@ -80,6 +80,7 @@ fn outputs_carry_the_input_stamp_and_sizes() {
     let frames = Frames {
         odom: "odom".into(),
         camera: "camera_link".into(),
+        depth_encoding: DepthEncoding::Metres32F,
     };
     let mut poses = Vec::new();
     for i in 0..4 {

@@ -23,10 +23,7 @@ pub(super) fn spawn(
     shared: Arc<Shared>,
     truth: Arc<LiveTruth>,
 ) -> anyhow::Result<std::thread::JoinHandle<()>> {
-    let frames = Frames {
-        odom: params.odom_frame.clone(),
-        camera: params.camera_frame.clone(),
-    };
+    let frames = Frames::from_params(params);
     let viz = Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
     std::thread::Builder::new()
         .name("inference".into())
@@ -77,6 +74,9 @@ fn inference_loop(
             }
             continue;
         };
+        if !shared.sink.is_active() {
+            continue; // inactive: nothing is run or sent, the network's state is kept
+        }
         let g = shared.live.generation();
         if g != generation {
             generation = g;

@@ -11,9 +11,10 @@ use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use serde::{Deserialize, Serialize};
 
 use super::{lock, Shared};
+use crate::params::qos_overrides::Role;
 use crate::params::{CommandLine, ImageTransport, NodeParams};
 use crate::pipeline::WarnLimiter;
-use crate::qos;
+use crate::qos::Qos;
 use crate::ros_context::type_name;
 
 /// `std_msgs/msg/Empty` as DDS carries it (one placeholder byte).
@@ -39,15 +40,32 @@ pub(super) fn topic(
     Ok((t, resolved))
 }
 
-/// Subscribes to topic `name`; returns the subscription and the resolved name.
+/// The resolved topics of the camera (on its transport's topic), flow, camera_info and
+/// reset inputs, with their QoS (`input_qos`, reset reliable; `qos_overrides.` applied).
+pub(super) fn input_topics(cl: &CommandLine, p: &NodeParams) -> [(String, Qos); 4] {
+    let input = Qos::new(p.input_reliable, p.input_qos_depth);
+    let camera = p.image_transport.topic(&cl.resolve_topic(&p.camera_topic));
+    [
+        (camera, input),
+        (cl.resolve_topic(&p.flow_topic), input),
+        (cl.resolve_topic(&p.camera_info_topic), input),
+        (cl.resolve_topic(&p.reset_topic), Qos::new(true, 10)),
+    ]
+    .map(|(topic, q)| {
+        let q = q.with(p.qos_overrides.get(&topic, Role::Subscription));
+        (topic, q)
+    })
+}
+
+/// Subscribes to the resolved topic `name` with QoS `q`; returns the subscription and
+/// the name.
 fn subscribe<M: 'static>(
     node: &mut Node,
     cl: &CommandLine,
-    name: &str,
+    (name, q): (String, Qos),
     type_name: MessageTypeName,
-    q: &QosProfile,
 ) -> anyhow::Result<(Subscription<M>, String)> {
-    let (t, resolved) = topic(node, cl, name, type_name, q)?;
+    let (t, resolved) = topic(node, cl, &name, type_name, &q.profile())?;
     let sub = node
         .create_subscription::<M>(&t, None)
         .map_err(|e| anyhow::anyhow!("subscribe {resolved}: {e:?}"))?;
@@ -74,36 +92,22 @@ impl Inputs {
         cl: &CommandLine,
         p: &NodeParams,
     ) -> anyhow::Result<Self> {
-        let input_qos = qos::profile(p.input_reliable, p.input_qos_depth);
-        let camera = p.image_transport.topic(&cl.resolve_topic(&p.camera_topic));
+        let [camera, flow, info, reset] = input_topics(cl, p);
         let camera = match p.image_transport {
             ImageTransport::Raw => {
-                let (s, n) = subscribe(node, cl, &camera, type_name::<Image>(), &input_qos)?;
+                let (s, n) = subscribe(node, cl, camera, type_name::<Image>())?;
                 (CameraSubscription::Raw(s), n)
             }
             ImageTransport::Compressed => {
-                let tn = type_name::<CompressedImage>();
-                let (s, n) = subscribe(node, cl, &camera, tn, &input_qos)?;
+                let (s, n) = subscribe(node, cl, camera, type_name::<CompressedImage>())?;
                 (CameraSubscription::Compressed(s), n)
             }
         };
         Ok(Inputs {
             camera,
-            flow: subscribe(node, cl, &p.flow_topic, type_name::<Image>(), &input_qos)?,
-            info: subscribe(
-                node,
-                cl,
-                &p.camera_info_topic,
-                type_name::<CameraInfo>(),
-                &input_qos,
-            )?,
-            reset: subscribe(
-                node,
-                cl,
-                &p.reset_topic,
-                MessageTypeName::new("std_msgs", "Empty"),
-                &qos::reliable(10),
-            )?,
+            flow: subscribe(node, cl, flow, type_name::<Image>())?,
+            info: subscribe(node, cl, info, type_name::<CameraInfo>())?,
+            reset: subscribe(node, cl, reset, MessageTypeName::new("std_msgs", "Empty"))?,
         })
     }
 

@@ -7,12 +7,19 @@
 //! inference thread finishes the frame in flight, publishes it and exits, then the last
 //! diagnostics go out.
 //!
+//! A managed node (`managed`) starts unconfigured and is driven by the lifecycle
+//! services: configure makes the pipeline, subscriptions and publishers ([`Configured`]),
+//! activate and deactivate open and close the sink, cleanup and shutdown drop it all.
+//!
 //! The files, by role: [`inputs`] (subscriptions and the receive side), [`sink`] (the
 //! publishers and who reads them), [`param_services`] (the parameter services),
-//! [`inference`] (the inference thread); this file starts them and runs the housekeeping.
+//! [`inference`] (the inference thread), [`lifecycle`] and [`managed`] (the managed
+//! node's state machine and services); this file starts them and runs the housekeeping.
 
 mod inference;
 mod inputs;
+mod lifecycle;
+mod managed;
 mod param_services;
 mod sink;
 
@@ -27,14 +34,18 @@ use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use crate::diagnostics::{Diagnostics, Sources};
 use crate::ground_truth::LiveTruth;
 use crate::outputs::{Output, OutputMessage, Sink};
-use crate::params::{CommandLine, NodeParams, RuntimeParams};
+use crate::params::qos_overrides::{self, Role};
+use crate::params::{CommandLine, NodeParams, ParamSet, RuntimeParams};
 use crate::pipeline::{load_model, Pipeline, PipelineConfig, PipelineCounters};
+use crate::qos::Qos;
 use crate::ros_context::{start_node, RosEnv};
 use crate::slot::LatestSlot;
 use crate::sync::{Paired, SyncConfig, Synchronizer};
 
 pub use inputs::Empty;
 use inputs::Inputs;
+use lifecycle::Work;
+use managed::LifecycleServices;
 use param_services::LiveParams;
 use sink::{Audience, DdsSink};
 
@@ -71,49 +82,230 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// Runs the node until SIGINT or SIGTERM.
+/// Runs the node until SIGINT or SIGTERM: configured and active from the start, or, when
+/// `managed`, unconfigured until `~/change_state` says otherwise.
 pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
-    let pipeline = load_pipeline(&params)?;
-    let live = LiveParams::new(&cl.params, &params.runtime);
-
+    let declared = with_qos_parameters(&cl, &params)?;
+    let live = LiveParams::new(&declared, &params.runtime);
     let context = RosEnv::from_env()?.context()?;
-    let options = param_services::node_options(&cl.params, live.clone());
+    let options = param_services::node_options(&declared, live.clone());
     let mut node = start_node(&context, &cl.namespace, &cl.node_name, options)?;
     if params.use_sim_time {
         node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
             .map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
     }
-    let inputs = Inputs::subscribe(&mut node, &cl, &params)?;
-    // Optional ground truth (ground_truth_*_topic): per-frame scores in the Rerun log.
-    let truth = Arc::new(LiveTruth::subscribe(&mut node, &cl, &params)?);
-    let sink = DdsSink::advertise(&mut node, &cl, &params)?;
-    let audience = Audience::new(context.domain_participant(), &cl, &params);
-    let shared = Arc::new(Shared::new(&cl, &params, audience, sink, &pipeline, &live));
-
-    let inference = inference::spawn(pipeline, &params, shared.clone(), truth.clone())?;
-    let fqn = cl.fully_qualified_name();
-    let (camera, flow) = inputs.names();
-    let segmentation = cl.resolve_topic(&params.segmentation_topic);
-    tracing::info!("{fqn} up: {camera} + {flow} -> {segmentation}");
-    tokio::select! {
-        _ = inputs.receive(&shared) => {},
-        _ = truth.receive() => {},
-        _ = housekeeping(&shared, &node, &live, params.diagnostics_period) => {},
-        signal = shutdown_signal() => tracing::info!("{signal}: finishing the frame in flight"),
+    let mut services = None;
+    let mut configured = None;
+    if params.managed {
+        services = Some(LifecycleServices::create(&mut node, &cl)?);
+        tracing::info!("{}: managed, unconfigured", cl.fully_qualified_name());
+    } else {
+        let c = Configured::start(&context, &mut node, &cl, &params, &live)?;
+        c.shared.sink.set_active(true);
+        configured = Some(c);
     }
-
-    shared.slot.close();
-    let joined = tokio::task::spawn_blocking(move || inference.join()).await;
-    if !matches!(joined, Ok(Ok(()))) {
-        tracing::error!("the inference thread ended abnormally");
+    let mut signal = std::pin::pin!(shutdown_signal());
+    loop {
+        let event = {
+            let work = async {
+                match &configured {
+                    Some(c) => c.serve(&node, &live, params.diagnostics_period).await,
+                    None => std::future::pending().await,
+                }
+            };
+            let request = async {
+                match &services {
+                    Some(s) => s.next().await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                r = request => Event::Request(r),
+                _ = work => Event::InputEnded,
+                s = &mut signal => Event::Signal(s),
+            }
+        };
+        match event {
+            Event::Request(r) => {
+                let Some(s) = services.as_mut() else { continue };
+                let Some((id, transition)) = s.answer(r).await else {
+                    continue;
+                };
+                s.change_state(id, &transition, |work| {
+                    let step = Transitions {
+                        context: &context,
+                        node: &mut node,
+                        cl: &cl,
+                        params: &params,
+                        live: &live,
+                    };
+                    step.run(work, &mut configured)
+                })
+                .await;
+            }
+            Event::InputEnded => break,
+            Event::Signal(signal) => {
+                tracing::info!("{signal}: finishing the frame in flight");
+                break;
+            }
+        }
     }
-    publish_diagnostics(&shared, &node);
-    let outputs = lock(&shared.diagnostics).outputs_total();
-    tracing::info!("{fqn} stopped after {outputs} frames");
-    if let Some(m) = truth.metrics() {
-        tracing::info!("against ground truth: {}", serde_json::to_string(&m)?);
+    if let Some(c) = configured {
+        c.stop(&node)?;
     }
     Ok(())
+}
+
+/// The parameters with, as rclcpp declares them, every `qos_overrides.` parameter of
+/// every output (publisher) and input (subscription) at the value in force. An override
+/// of a topic the node neither publishes nor subscribes to is an error naming it.
+fn with_qos_parameters(cl: &CommandLine, p: &NodeParams) -> anyhow::Result<ParamSet> {
+    let ends: Vec<(String, Role, Qos)> = sink::output_topics(cl, p)
+        .into_iter()
+        .map(|(t, q)| (t, Role::Publisher, q))
+        .chain(
+            inputs::input_topics(cl, p)
+                .into_iter()
+                .map(|(t, q)| (t, Role::Subscription, q)),
+        )
+        .collect();
+    for (topic, role) in p.qos_overrides.keys() {
+        if !ends.iter().any(|(t, r, _)| t == topic && *r == role) {
+            let ours: Vec<&str> = ends
+                .iter()
+                .filter(|(_, r, _)| *r == role)
+                .map(|(t, _, _)| t.as_str())
+                .collect();
+            anyhow::bail!(
+                "qos_overrides.{topic}.{}.*: the node has no {} on {topic} (it has {})",
+                role.as_str(),
+                role.as_str(),
+                ours.join(", ")
+            );
+        }
+    }
+    let mut set = cl.params.clone();
+    for (topic, role, q) in ends {
+        for (policy, value) in q.values() {
+            set.set(&qos_overrides::name(&topic, role, policy), value)?;
+        }
+    }
+    Ok(set)
+}
+
+/// What the main loop waits for.
+enum Event {
+    Request(managed::Request),
+    InputEnded,
+    Signal(&'static str),
+}
+
+/// What the work of a lifecycle transition needs.
+struct Transitions<'a> {
+    context: &'a ros2_client::Context,
+    node: &'a mut Node,
+    cl: &'a CommandLine,
+    params: &'a NodeParams,
+    live: &'a Arc<LiveParams>,
+}
+
+impl Transitions<'_> {
+    /// Does `work`; false when it failed (logged).
+    fn run(self, work: Work, configured: &mut Option<Configured>) -> bool {
+        match work {
+            Work::Configure => {
+                match Configured::start(self.context, self.node, self.cl, self.params, self.live) {
+                    Ok(c) => {
+                        *configured = Some(c);
+                        true
+                    }
+                    Err(e) => {
+                        tracing::error!("configure: {e:#}");
+                        false
+                    }
+                }
+            }
+            Work::Activate | Work::Deactivate => {
+                if let Some(c) = configured {
+                    c.shared.sink.set_active(work == Work::Activate);
+                }
+                true
+            }
+            Work::Cleanup | Work::Shutdown => match configured.take() {
+                Some(c) => c
+                    .stop(self.node)
+                    .map_err(|e| tracing::error!("{e:#}"))
+                    .is_ok(),
+                None => true,
+            },
+        }
+    }
+}
+
+/// What configure makes: the pipeline on its thread, the subscriptions and publishers.
+struct Configured {
+    shared: Arc<Shared>,
+    inputs: Inputs,
+    truth: Arc<LiveTruth>,
+    inference: std::thread::JoinHandle<()>,
+    fqn: String,
+}
+
+impl Configured {
+    /// Loads the network, subscribes, advertises and starts the inference thread
+    /// (publishing only once the sink is active).
+    fn start(
+        context: &ros2_client::Context,
+        node: &mut Node,
+        cl: &CommandLine,
+        params: &NodeParams,
+        live: &Arc<LiveParams>,
+    ) -> anyhow::Result<Self> {
+        let pipeline = load_pipeline(params)?;
+        let inputs = Inputs::subscribe(node, cl, params)?;
+        // Optional ground truth (ground_truth_*_topic): per-frame scores in the Rerun log.
+        let truth = Arc::new(LiveTruth::subscribe(node, cl, params)?);
+        let sink = DdsSink::advertise(node, cl, params)?;
+        let audience = Audience::new(context.domain_participant(), cl, params);
+        let shared = Arc::new(Shared::new(cl, params, audience, sink, &pipeline, live));
+        let inference = inference::spawn(pipeline, params, shared.clone(), truth.clone())?;
+        let fqn = cl.fully_qualified_name();
+        let (camera, flow) = inputs.names();
+        let segmentation = cl.resolve_topic(&params.segmentation_topic);
+        tracing::info!("{fqn} up: {camera} + {flow} -> {segmentation}");
+        Ok(Configured {
+            shared,
+            inputs,
+            truth,
+            inference,
+            fqn,
+        })
+    }
+
+    /// The receive side and the housekeeping, until an input stream ends.
+    async fn serve(&self, node: &Node, live: &LiveParams, diagnostics_period: f64) {
+        tokio::select! {
+            _ = self.inputs.receive(&self.shared) => {},
+            _ = self.truth.receive() => {},
+            _ = housekeeping(&self.shared, node, live, diagnostics_period) => {},
+        }
+    }
+
+    /// Closes the slot, lets the inference thread finish the frame in flight, sends the
+    /// last diagnostics; the subscriptions and publishers go with `self`.
+    fn stop(self, node: &Node) -> anyhow::Result<()> {
+        self.shared.slot.close();
+        if self.inference.join().is_err() {
+            tracing::error!("the inference thread ended abnormally");
+        }
+        publish_diagnostics(&self.shared, node);
+        let outputs = lock(&self.shared.diagnostics).outputs_total();
+        tracing::info!("{} stopped after {outputs} frames", self.fqn);
+        if let Some(m) = self.truth.metrics() {
+            tracing::info!("against ground truth: {}", serde_json::to_string(&m)?);
+        }
+        Ok(())
+    }
 }
 
 /// The network and the pipeline around it.

@@ -1,7 +1,11 @@
 //! The outputs on DDS: one publisher per row of [`OUTPUTS`] ([`DdsSink`]) and who reads
 //! them now ([`Audience`]).
 
-use ros2_client::{MessageTypeName, Node, Publisher, QosProfile};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use ros2_client::{MessageTypeName, Node, Publisher};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
 use scenefilter_msgs::geometry_msgs::PoseStamped;
 use scenefilter_msgs::nav_msgs::Odometry;
@@ -9,8 +13,10 @@ use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 
 use super::inputs::topic;
-use crate::outputs::{Kind, Output, OutputMessage, OutputSet, OutputSpec, Sink, OUTPUTS};
+use crate::outputs::{Kind, Output, OutputMessage, OutputSet, Sink, OUTPUTS};
+use crate::params::qos_overrides::Role;
 use crate::params::{CommandLine, NodeParams};
+use crate::qos::Qos;
 
 /// The readers of the node's outputs, asked at each frame from the participant's
 /// discovered readers (SEDP) whose requested QoS the output's writer offers (RustDDS's own
@@ -36,11 +42,13 @@ impl Audience {
         cl: &CommandLine,
         p: &NodeParams,
     ) -> Self {
-        let outputs = OUTPUTS
-            .iter()
-            .map(|spec| {
-                let topic = format!("rt{}", cl.resolve_topic((spec.topic)(p)));
-                (topic, rustdds::QosPolicies::from(&output_qos(spec, p)))
+        let outputs = output_topics(cl, p)
+            .into_iter()
+            .map(|(topic, q)| {
+                (
+                    format!("rt{topic}"),
+                    rustdds::QosPolicies::from(&q.profile()),
+                )
             })
             .collect();
         Audience {
@@ -66,9 +74,18 @@ impl Audience {
     }
 }
 
-fn output_qos(spec: &OutputSpec, p: &NodeParams) -> QosProfile {
-    let (reliable, depth) = spec.qos.of(p);
-    crate::qos::profile(reliable, depth)
+/// Each output's resolved topic and QoS (its class's, with its `qos_overrides.`), in the
+/// order of [`OUTPUTS`].
+pub(super) fn output_topics(cl: &CommandLine, p: &NodeParams) -> Vec<(String, Qos)> {
+    OUTPUTS
+        .iter()
+        .map(|spec| {
+            let topic = cl.resolve_topic((spec.topic)(p));
+            let (reliable, depth) = spec.qos.of(p);
+            let q = Qos::new(reliable, depth).with(p.qos_overrides.get(&topic, Role::Publisher));
+            (topic, q)
+        })
+        .collect()
 }
 
 /// A publisher of one output, of its row's type.
@@ -80,9 +97,15 @@ enum AnyPublisher {
     DiagnosticArray(Publisher<DiagnosticArray>),
 }
 
-/// The DDS side of the outputs: one publisher per row of [`OUTPUTS`].
+/// The DDS side of the outputs: one publisher per row of [`OUTPUTS`], open only while
+/// active (a managed node's inactive state sends nothing, as rclcpp's lifecycle publishers
+/// do); image outputs leave at least `spacing` after the previous one.
 pub(super) struct DdsSink {
     publishers: Vec<AnyPublisher>,
+    active: AtomicBool,
+    spacing: Duration,
+    /// When the last image left.
+    last_image: Mutex<Option<Instant>>,
 }
 
 impl DdsSink {
@@ -92,10 +115,10 @@ impl DdsSink {
         p: &NodeParams,
     ) -> anyhow::Result<Self> {
         let mut publishers = Vec::with_capacity(OUTPUTS.len());
-        for spec in &OUTPUTS {
+        for (spec, (resolved, q)) in OUTPUTS.iter().zip(output_topics(cl, p)) {
             let (package, name) = spec.kind.ros_name();
             let type_name = MessageTypeName::new(package, name);
-            let (t, resolved) = topic(node, cl, (spec.topic)(p), type_name, &output_qos(spec, p))?;
+            let (t, _) = topic(node, cl, &resolved, type_name, &q.profile())?;
             tracing::info!("publishing {resolved}");
             let e = |e| anyhow::anyhow!("create publisher: {e:?}");
             publishers.push(match spec.kind {
@@ -114,7 +137,37 @@ impl DdsSink {
                 }
             });
         }
-        Ok(DdsSink { publishers })
+        Ok(DdsSink {
+            publishers,
+            active: AtomicBool::new(false),
+            spacing: Duration::from_secs_f64(p.image_spacing),
+            last_image: Mutex::new(None),
+        })
+    }
+
+    /// Opens (activate) or closes (deactivate) the sink.
+    pub(super) fn set_active(&self, active: bool) {
+        self.active.store(active, Ordering::Release);
+    }
+
+    pub(super) fn is_active(&self) -> bool {
+        self.active.load(Ordering::Acquire)
+    }
+
+    /// Waits until `spacing` has passed since the last image left. Same-host readers on
+    /// Fast DDS (and any reader on UDP) take a frame's images from one socket buffer, 212
+    /// KB by Linux's default: the images of a frame sent back to back overflow it, and the
+    /// reader loses the last ones (README-perception_node.md, Delivery).
+    fn space_image(&self) {
+        let mut last = super::lock(&self.last_image);
+        if let Some(at) = *last {
+            let due = at + self.spacing;
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        *last = Some(Instant::now());
     }
 }
 
@@ -124,8 +177,14 @@ impl Sink for &DdsSink {
         fn e(e: impl std::fmt::Debug) -> String {
             format!("{e:?}")
         }
+        if !self.is_active() {
+            return Ok(());
+        }
         match (&self.publishers[output as usize], msg) {
-            (AnyPublisher::Image(p), OutputMessage::Image(m)) => p.publish(m).map_err(e),
+            (AnyPublisher::Image(p), OutputMessage::Image(m)) => {
+                self.space_image();
+                p.publish(m).map_err(e)
+            }
             (AnyPublisher::PoseStamped(p), OutputMessage::PoseStamped(m)) => {
                 p.publish(m).map_err(e)
             }

@@ -16,15 +16,17 @@
 
 pub mod command_line;
 pub mod names;
+pub mod qos_overrides;
 pub mod typed;
 pub mod value;
 pub mod yaml;
 
 pub use command_line::{CommandLine, DEFAULT_NODE_NAME};
 pub use names::resolve_name;
+pub use qos_overrides::{QosOverride, QosOverrides};
 pub use typed::{
-    shipped_weights, trained_input_size, Backend, ImageTransport, Inference, MissingFlow,
-    NodeParams, OutputSize, RuntimeParams, WeightsSource, WEIGHTS_ENV,
+    shipped_weights, trained_input_size, Backend, DepthEncoding, ImageTransport, Inference,
+    MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource, WEIGHTS_ENV,
 };
 pub use value::{specs, ParamError, ParamSet, ParamSpec, ParamValue};
 pub use yaml::node_key_matches;

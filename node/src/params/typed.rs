@@ -81,6 +81,25 @@ impl Inference {
     }
 }
 
+/// The depth output's encoding (`depth_encoding`), as REP-118 names them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DepthEncoding {
+    /// `32FC1`, metres.
+    Metres32F,
+    /// `16UC1`, millimetres; 0 where there is no reading.
+    Millimetres16U,
+}
+
+impl DepthEncoding {
+    fn parse(name: &str) -> Option<DepthEncoding> {
+        match name {
+            "32FC1" => Some(DepthEncoding::Metres32F),
+            "16UC1" => Some(DepthEncoding::Millimetres16U),
+            _ => None,
+        }
+    }
+}
+
 /// How the camera images come: image_transport's `raw` or `compressed` transport.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ImageTransport {
@@ -129,6 +148,7 @@ pub struct NodeParams {
     pub segmentation_topic: String,
     pub segmentation_color_topic: String,
     pub depth_topic: String,
+    pub depth_encoding: DepthEncoding,
     pub pose_topic: String,
     pub odom_topic: String,
     pub tf_topic: String,
@@ -138,12 +158,18 @@ pub struct NodeParams {
     pub image_frame: String,
     pub image_reliable: bool,
     pub image_qos_depth: usize,
+    /// Seconds at least between two image outputs (`image_spacing`).
+    pub image_spacing: f64,
     pub state_qos_depth: usize,
     pub input_reliable: bool,
     pub input_qos_depth: usize,
+    /// `qos_overrides./TOPIC.publisher|subscription.POLICY`, by resolved topic.
+    pub qos_overrides: super::QosOverrides,
     pub runtime: RuntimeParams,
     pub output_size: OutputSize,
     pub use_sim_time: bool,
+    /// A lifecycle node (`managed`): starts unconfigured.
+    pub managed: bool,
     pub max_input_pixels: u64,
     pub diagnostics_period: f64,
     pub warn_interval: f64,
@@ -323,6 +349,12 @@ impl NodeParams {
             segmentation_topic: p.str("segmentation_topic"),
             segmentation_color_topic: p.str("segmentation_color_topic"),
             depth_topic: p.str("depth_topic"),
+            depth_encoding: DepthEncoding::parse(&p.str("depth_encoding")).ok_or_else(|| {
+                invalid(
+                    "depth_encoding",
+                    format!("`{}` is not 32FC1 or 16UC1", p.str("depth_encoding")),
+                )
+            })?,
             pose_topic: p.str("pose_topic"),
             odom_topic: p.str("odom_topic"),
             tf_topic: p.str("tf_topic"),
@@ -332,9 +364,11 @@ impl NodeParams {
             image_frame: p.str("image_frame"),
             image_reliable: qos_reliable(p, "image_qos")?,
             image_qos_depth: positive_int(p, "image_qos_depth", 1000)?,
+            image_spacing: non_negative(p, "image_spacing")?,
             state_qos_depth: positive_int(p, "state_qos_depth", 1000)?,
             input_reliable: qos_reliable(p, "input_qos")?,
             input_qos_depth: positive_int(p, "input_qos_depth", 1000)?,
+            qos_overrides: super::QosOverrides::from_set(p)?,
             runtime,
             output_size: match p.str("output_size").as_str() {
                 "model" => OutputSize::Model,
@@ -347,6 +381,7 @@ impl NodeParams {
                 }
             },
             use_sim_time: p.bool("use_sim_time"),
+            managed: p.bool("managed"),
             max_input_pixels: max_pixels as u64,
             diagnostics_period: period,
             warn_interval: non_negative(p, "warn_interval")?,

@@ -4,6 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use super::qos_overrides::{self, default_value};
+
 /// A parameter value, typed as ROS 2 types them.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ParamValue {
@@ -111,7 +113,8 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("reset_topic", s("~/reset"), false, "any message here resets the model state (std_msgs/Empty)"),
         spec("segmentation_topic", s("~/segmentation"), false, "mono8 class ids"),
         spec("segmentation_color_topic", s("~/segmentation/color"), false, "rgb8, CARLA palette"),
-        spec("depth_topic", s("~/depth"), false, "32FC1 depth in metres"),
+        spec("depth_topic", s("~/depth"), false, "depth image, in depth_encoding"),
+        spec("depth_encoding", s("32FC1"), false, "depth as REP-118 has it: 32FC1 (metres) | 16UC1 (millimetres, 0 = no reading; half the bytes)"),
         spec("pose_topic", s("~/pose"), false, "geometry_msgs/PoseStamped in odom_frame"),
         spec("odom_topic", s("~/odom"), false, "nav_msgs/Odometry odom_frame -> camera_frame"),
         spec("tf_topic", s("/tf"), false, "tf2_msgs/TFMessage"),
@@ -121,6 +124,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("image_frame", s(""), false, "frame_id of output images; empty: the input image's"),
         spec("image_qos", s("sensor_data"), false, "QoS of image outputs: sensor_data (best effort) | reliable"),
         spec("image_qos_depth", Int(5), false, "keep-last depth of image outputs"),
+        spec("image_spacing", Double(0.01), false, "seconds at least between two image outputs leaving the node (a frame's images back to back overflow a same-host reader's 212 KB socket buffer)"),
         spec("state_qos_depth", Int(10), false, "keep-last depth of pose, odom, tf (reliable)"),
         spec("input_qos", s("sensor_data"), false, "QoS of the subscriptions: sensor_data (best effort, matches any publisher) | reliable"),
         spec("input_qos_depth", Int(10), false, "keep-last depth of the subscriptions"),
@@ -132,6 +136,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("output_size", s("model"), false, "resolution of image outputs: model | input"),
         spec("publish_tf", Bool(true), true, "publish odom_frame -> camera_frame on tf_topic"),
         spec("use_sim_time", Bool(false), false, "stamp diagnostics with /clock time"),
+        spec("managed", Bool(false), false, "a managed (lifecycle) node: starts unconfigured; ~/change_state configures (loads the weights, subscribes, creates the publishers), activates (publishes), deactivates, cleans up, shuts down"),
         spec("max_input_pixels", Int(16_777_216), false, "larger frames are rejected"),
         spec("max_nonfinite_flow", Double(0.25), true, "flow with a larger fraction of NaN/inf is rejected; less is repaired (set to zero)"),
         spec("diagnostics_period", Double(1.0), false, "seconds between /diagnostics messages"),
@@ -181,10 +186,14 @@ impl Default for ParamSet {
 
 impl ParamSet {
     /// Sets `name` to `value` converted to its declared type.
+    /// A `qos_overrides.` name is declared at its first setting (its topics are the
+    /// user's).
     pub fn set(&mut self, name: &str, value: ParamValue) -> Result<(), ParamError> {
+        let declared = qos_overrides::parse_name(name).map(|(_, _, p)| default_value(p));
         let current = self
             .values
             .get(name)
+            .or(declared.as_ref())
             .ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
         let expected = current.type_name();
         let shown = value.to_string();
