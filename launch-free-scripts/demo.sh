@@ -11,6 +11,7 @@ usage() {
     cat <<USAGE
 Usage: launch-free-scripts/demo.sh [--short] [--out DIR] [--sequences N] [--frames N]
                                    [--height H --width W] [--rate R] [--no-rerun]
+                                   [--flow-source topic|internal|auto]
 
   --short        a quick variant (1 sequence of 8 frames at 128x256), what CI runs
   --out DIR      where everything goes (default: out/demo)
@@ -23,6 +24,8 @@ Usage: launch-free-scripts/demo.sh [--short] [--out DIR] [--sequences N] [--fram
   --dataset ROOT convert sequences of an existing CARLA-layout dataset (town 10 by
                  default, --towns to choose) instead of generating them
   --towns LIST   with --dataset: the towns to convert, e.g. 2,10
+  --flow-source S  the node's flow_source (default auto); internal converts a camera-only
+                 bag (no /camera/optical_flow) and the node computes the flow itself
 
 Environment: SF_PROFILE=release for an optimised build (default: dev, whose dependencies
 are optimised already), SCENEFILTER_ALLOW_NETWORK=1 to let DDS leave this host,
@@ -41,6 +44,7 @@ RERUN=1
 VERBOSE=0
 DATASET=""
 TOWNS=10
+FLOW_SOURCE=auto
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -55,6 +59,11 @@ while [ $# -gt 0 ]; do
         -v|--verbose) VERBOSE=1 ;;
         --dataset) DATASET="$(cd "$2" && pwd)"; shift ;;
         --towns) TOWNS="$2"; shift ;;
+        --flow-source)
+            case "$2" in topic|internal|auto) FLOW_SOURCE="$2" ;;
+                *) echo "demo.sh: --flow-source $2: one of topic, internal, auto" >&2; exit 2 ;;
+            esac
+            shift ;;
         *) echo "demo.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
@@ -80,7 +89,7 @@ export SF_DEMO_BUILT=1
 
 # Everything from here on speaks DDS: keep it in a private network namespace when we can.
 sf_in_private_netns "$0" --out "$OUT" --sequences "$SEQUENCES" --frames "$FRAMES" \
-    --height "$HEIGHT" --width "$WIDTH" --rate "$RATE" --towns "$TOWNS" \
+    --height "$HEIGHT" --width "$WIDTH" --rate "$RATE" --towns "$TOWNS" --flow-source "$FLOW_SOURCE" \
     ${DATASET:+--dataset "$DATASET"} $([ "$RERUN" = 0 ] && echo --no-rerun) \
     $([ "$VERBOSE" = 1 ] && echo --verbose)
 
@@ -97,14 +106,19 @@ if [ -z "$DATASET" ]; then
     TOWNS=10
 fi
 echo "== converting $DATASET (towns $TOWNS) to a bag"
+# flow_source internal: a camera-only bag, as most recordings are.
+FLOW_TOPICS=(/camera/optical_flow)
+NO_FLOW=()
+if [ "$FLOW_SOURCE" = internal ]; then FLOW_TOPICS=(); NO_FLOW=(--no-flow); fi
 sf_run "$SF_BIN/carla_to_bag" "$DATASET" "$OUT/input_bag" --towns "$TOWNS" \
-    --sequences "0-$((SEQUENCES - 1))" --frames "$FRAMES" --fps 10
+    --sequences "0-$((SEQUENCES - 1))" --frames "$FRAMES" --fps 10 "${NO_FLOW[@]}"
 
 # The node pairs the replayed ground truth with its outputs: per-frame mIoU, AbsRel and
 # position error in the Rerun log.
 NODE_ARGS=()
 if [ "$RERUN" = 1 ]; then NODE_ARGS+=(--rerun "save:$OUT/demo.rrd"); fi
 NODE_ARGS+=(--ros-args
+    -p flow_source:="$FLOW_SOURCE"
     -p ground_truth_segmentation_topic:=/ground_truth/segmentation
     -p ground_truth_depth_topic:=/ground_truth/depth
     -p ground_truth_odom_topic:=/ground_truth/odom)
@@ -121,7 +135,7 @@ RECORD_PID="${SF_PIDS[-1]}"
 
 echo "== replaying the bag at rate $RATE"
 sf_run "$SF_BIN/bag_replay" "$OUT/input_bag" --rate "$RATE" --wait-for-subscribers 120 --quiet \
-    --topics /camera/image_raw /camera/optical_flow /camera/camera_info \
+    --topics /camera/image_raw "${FLOW_TOPICS[@]}" /camera/camera_info \
     /ground_truth/segmentation /ground_truth/depth /ground_truth/odom
 
 # Let the last frames through the model, then stop the node (it finishes the frame in

@@ -10,7 +10,7 @@
 //!
 //! Topics, per frame: `/camera/image_raw` (rgb8, native size; or JPEG
 //! `sensor_msgs/CompressedImage` on `/camera/image_raw/compressed`), `/camera/optical_flow`
-//! (32FC2: u, v in pixels, flow from the previous frame), `/camera/camera_info`
+//! (32FC2: u, v in pixels, flow from the previous frame; none with `no_flow`), `/camera/camera_info`
 //! (intrinsics from `meta.pkl`, else a 90 degree horizontal field of view),
 //! `/ground_truth/segmentation` (mono8 class ids after the id-1 shift),
 //! `/ground_truth/depth` (32FC1, metres), `/ground_truth/odom`
@@ -63,6 +63,8 @@ pub struct Options {
     pub compression: Compression,
     /// `Some(quality)`: the camera goes out as JPEG CompressedImage.
     pub jpeg_quality: Option<u8>,
+    /// Write no `/camera/optical_flow` (a camera-only bag, as most recordings are).
+    pub no_flow: bool,
 }
 
 /// What a conversion wrote.
@@ -153,7 +155,8 @@ pub fn twist_between(
 struct Topics {
     image: TopicId,
     jpeg_quality: Option<u8>,
-    flow: TopicId,
+    /// `None`: a camera-only bag.
+    flow: Option<TopicId>,
     info: TopicId,
     seg: TopicId,
     depth: TopicId,
@@ -162,7 +165,7 @@ struct Topics {
 }
 
 impl Topics {
-    fn add(w: &mut BagWriter, jpeg_quality: Option<u8>) -> anyhow::Result<Topics> {
+    fn add(w: &mut BagWriter, jpeg_quality: Option<u8>, flow: bool) -> anyhow::Result<Topics> {
         let qos = [QosProfile::reliable(10)];
         Ok(Topics {
             image: match jpeg_quality {
@@ -172,7 +175,10 @@ impl Topics {
                 None => w.add_topic_for::<Image>("/camera/image_raw", &qos)?,
             },
             jpeg_quality,
-            flow: w.add_topic_for::<Image>("/camera/optical_flow", &qos)?,
+            flow: match flow {
+                true => Some(w.add_topic_for::<Image>("/camera/optical_flow", &qos)?),
+                false => None,
+            },
             info: w.add_topic_for::<CameraInfo>("/camera/camera_info", &qos)?,
             seg: w.add_topic_for::<Image>("/ground_truth/segmentation", &qos)?,
             depth: w.add_topic_for::<Image>("/ground_truth/depth", &qos)?,
@@ -237,8 +243,10 @@ fn write_frame(
         }
         None => w.write(t.image, ns, &image::from_rgb8(optical.clone(), &frame.rgb)?)?,
     }
-    let flow = image::from_flow(optical.clone(), &flow_image(frame)?)?;
-    w.write(t.flow, ns, &flow)?;
+    if let Some(topic) = t.flow {
+        let flow = image::from_flow(optical.clone(), &flow_image(frame)?)?;
+        w.write(topic, ns, &flow)?;
+    }
     w.write(t.info, ns, &camera_info(&optical, k))?;
     w.write(
         t.seg,
@@ -311,7 +319,7 @@ pub fn convert(opts: &Options) -> anyhow::Result<Report> {
         ..Default::default()
     };
     let mut w = BagWriter::create(&opts.out, options)?;
-    let topics = Topics::add(&mut w, opts.jpeg_quality)?;
+    let topics = Topics::add(&mut w, opts.jpeg_quality, !opts.no_flow)?;
     let tf_static = w.add_topic_for::<TFMessage>("/tf_static", &[QosProfile::latched()])?;
 
     let period_ns = (1e9 / opts.fps).round() as u64;

@@ -145,6 +145,15 @@ impl Diagnostics {
         for (cause, n) in &sources.pipeline.repaired {
             kv(&format!("repaired.{cause}"), n.to_string());
         }
+        // Which flow the frames ran with: the last frame's source, and counts by source.
+        if let Some(last) = sources.pipeline.last_flow_source {
+            kv("flow_source", last.to_owned());
+        }
+        for (source, n) in &sources.pipeline.flow_sources {
+            kv(&format!("flow_source.{source}"), n.to_string());
+        }
+        kv("flow_to_compute", s.flow_to_compute.to_string());
+        kv("flow_ignored", s.flow_ignored.to_string());
         for (cause, n) in &sources.pipeline.resets {
             kv(&format!("resets.{cause}"), n.to_string());
         }

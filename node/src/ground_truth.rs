@@ -622,6 +622,7 @@ mod tests {
             input_size: (2, 2),
             reset: None,
             flow: FlowUse::Zero,
+            flow_used: None,
             class_ids: Some(GrayImage::from_raw(2, 2, ids.to_vec()).unwrap()),
             depth: Some(Float1Image::from_raw(2, 2, depth.to_vec()).unwrap()),
             pose: Isometry3::translation(x, 0.0, 0.0),

@@ -63,6 +63,7 @@ pub fn sync_config(rt: &RuntimeParams) -> SyncConfig {
         timeout: Duration::from_secs_f64(rt.flow_timeout),
         missing_flow: rt.missing_flow,
         reorder_window: Duration::from_secs_f64(rt.reorder_window),
+        flow_source: rt.flow_source,
     }
 }
 
@@ -314,7 +315,8 @@ enum CameraSubscription {
 /// The node's inputs, with their resolved names.
 struct Inputs {
     camera: (CameraSubscription, String),
-    flow: (Subscription<Image>, String),
+    /// `None` with flow_source internal.
+    flow: Option<(Subscription<Image>, String)>,
     info: (Subscription<CameraInfo>, String),
     reset: (Subscription<Empty>, String),
 }
@@ -336,7 +338,16 @@ impl Inputs {
         };
         Ok(Inputs {
             camera,
-            flow: subscribe(node, cl, &p.flow_topic, type_name::<Image>(), &input_qos)?,
+            flow: match p.runtime.flow_source.uses_topic() {
+                true => Some(subscribe(
+                    node,
+                    cl,
+                    &p.flow_topic,
+                    type_name::<Image>(),
+                    &input_qos,
+                )?),
+                false => None,
+            },
             info: subscribe(
                 node,
                 cl,
@@ -441,7 +452,10 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
     tracing::info!(
         "{fqn} up: {} + {} -> {}",
         inputs.camera.1,
-        inputs.flow.1,
+        inputs
+            .flow
+            .as_ref()
+            .map_or("internal flow", |f| f.1.as_str()),
         cl.resolve_topic(&params.segmentation_topic)
     );
     tokio::select! {
@@ -545,19 +559,20 @@ impl Inputs {
     /// The receive side, until an input stream ends: each loop only deserialises, pairs
     /// and hands over.
     async fn receive(&self, shared: &Shared) {
-        let flow = receive(
-            shared,
-            (&self.flow.0, &self.flow.1),
-            Some("flow_undecodable"),
-            |img| {
+        let flow = async {
+            let Some((sub, name)) = &self.flow else {
+                return std::future::pending().await;
+            };
+            receive(shared, (sub, name), Some("flow_undecodable"), |img| {
                 let stamp = img.header.stamp.to_nanos();
                 let ready = lock(&shared.sync).push_flow(stamp, img, Instant::now());
                 ready.into_iter().for_each(|p| {
                     shared.slot.put(p);
                 });
                 Ok(())
-            },
-        );
+            })
+            .await
+        };
         let info = receive(shared, (&self.info.0, &self.info.1), None, |info| {
             tracing::trace!("camera_info {}x{}", info.width, info.height);
             *lock(&shared.camera_info) = Some(info);

@@ -46,6 +46,8 @@ pub struct Summary {
     pub rejected: BTreeMap<String, u64>,
     pub resets: BTreeMap<String, u64>,
     pub missing_flow_zero: u64,
+    /// Frames by the flow they ran with (`topic`, `internal`, `zero`).
+    pub flow_sources: BTreeMap<String, u64>,
     pub wall_s: f64,
     pub mean_step_ms: f64,
     pub metrics: Option<Metrics>,
@@ -69,6 +71,7 @@ impl Summary {
         if !self.resets.is_empty() {
             s.push_str(&format!("\nresets: {:?}", self.resets));
         }
+        s.push_str(&format!("\nflow sources: {:?}", self.flow_sources));
         if let Some(m) = &self.metrics {
             let f = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.4}"));
             s.push_str(&format!(
@@ -171,7 +174,12 @@ impl<'a> Offline<'a> {
         Ok(Offline {
             params,
             camera_topic,
-            flow_topic: cl.resolve_topic(&params.flow_topic),
+            // flow_source internal: the bag's flow topic, if any, is not read.
+            flow_topic: if params.runtime.flow_source.uses_topic() {
+                cl.resolve_topic(&params.flow_topic)
+            } else {
+                String::new()
+            },
             compressed: params.image_transport == ImageTransport::Compressed,
             pipeline: Pipeline::new(model, PipelineConfig::from_params(params))
                 .with_warn_interval(Duration::from_secs_f64(params.warn_interval)),
@@ -308,6 +316,7 @@ impl<'a> Offline<'a> {
             rejected: names(&counters.rejected),
             resets: names(&counters.resets),
             missing_flow_zero: sync_counters.missing_flow_zero,
+            flow_sources: names(&counters.flow_sources),
             wall_s: 0.0,
             mean_step_ms: self.step_total.as_secs_f64() * 1e3 / counters.processed.max(1) as f64,
             metrics: self.evaluation.finish(),

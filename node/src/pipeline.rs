@@ -7,6 +7,11 @@
 //! resolution. The fast path runs the segmentation and depth decoders only when their
 //! outputs are wanted; the pose, and so the recurrent state, is computed for every frame.
 //!
+//! The flow comes from the flow topic or is computed here from the previous camera frame
+//! at the model's input size (`flow_source`; DIS from scenefilter-flow, the previous flow
+//! as its initial guess); the first frame after a reset has no previous frame and runs with
+//! zero flow. Which source each frame used is counted (`flow_source.*` in diagnostics).
+//!
 //! Nothing here panics on input: a bad camera frame is a typed [`Reject`]; a bad flow
 //! image is repaired (non-finite values set to zero, another resolution of the same
 //! aspect resized) or treated as missing (wrong encoding, other aspect, too many
@@ -20,6 +25,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Isometry3;
 use scenefilter_data::pose::isometry_from_motion;
 use scenefilter_data::{resize, DepthMap, FlowField};
+use scenefilter_flow::{DisConfig, DisFlow, Flow, Gray};
 use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
@@ -29,7 +35,8 @@ use scenefilter_net::error::ModelError;
 use scenefilter_net::{FastSceneFilter, FastState, SceneFilter, SceneFilterConfig, State};
 
 use crate::params::{
-    Backend, Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource,
+    Backend, FlowPreset, FlowSource, Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams,
+    WeightsSource,
 };
 
 /// Camera encodings the node accepts.
@@ -109,8 +116,31 @@ impl ResetCause {
 pub enum FlowUse {
     /// The flow message, as received or repaired.
     Given,
-    /// Zero flow: none paired, or it was unusable (the cause is counted).
+    /// Computed from the previous camera frame.
+    Internal,
+    /// Zero flow: none paired, or it was unusable (the cause is counted), or no previous
+    /// frame to compute it from (a stream's first frame).
     Zero,
+}
+
+impl FlowUse {
+    /// The diagnostics name: `topic`, `internal` or `zero`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FlowUse::Given => "topic",
+            FlowUse::Internal => "internal",
+            FlowUse::Zero => "zero",
+        }
+    }
+}
+
+/// The DIS settings of a preset.
+pub fn dis_config(preset: FlowPreset) -> DisConfig {
+    match preset {
+        FlowPreset::Ultrafast => DisConfig::ultrafast(),
+        FlowPreset::Fast => DisConfig::fast(),
+        FlowPreset::Medium => DisConfig::medium(),
+    }
 }
 
 /// Which image outputs to build (nobody listening: skip the work).
@@ -138,6 +168,8 @@ pub struct FrameOutput {
     /// Set on the first frame after a reset.
     pub reset: Option<ResetCause>,
     pub flow: FlowUse,
+    /// The flow the network ran with, planar `[2,H,W]` at the model's input size.
+    pub flow_used: Option<FlowField>,
     pub class_ids: Option<GrayImage>,
     pub depth: Option<Float1Image>,
     /// Camera pose in the odom frame.
@@ -161,6 +193,10 @@ pub struct PipelineCounters {
     pub rejected: BTreeMap<&'static str, u64>,
     pub repaired: BTreeMap<&'static str, u64>,
     pub resets: BTreeMap<&'static str, u64>,
+    /// Frames by the flow they ran with (`topic`, `internal`, `zero`).
+    pub flow_sources: BTreeMap<&'static str, u64>,
+    /// The flow source of the last frame processed.
+    pub last_flow_source: Option<&'static str>,
 }
 
 impl PipelineCounters {
@@ -418,6 +454,12 @@ pub struct Pipeline {
     reset_requested: Arc<AtomicBool>,
     counters: PipelineCounters,
     warnings: WarnLimiter,
+    /// Grey previous frame at the model's size, for the internal flow.
+    prev_gray: Option<Gray>,
+    /// The previous frame's flow (the internal flow's initial guess).
+    prev_flow: Option<Flow>,
+    /// The last source other than zero (a switch is logged).
+    flow_mode: Option<FlowUse>,
 }
 
 impl Pipeline {
@@ -433,6 +475,9 @@ impl Pipeline {
             reset_requested: Arc::new(AtomicBool::new(false)),
             counters: PipelineCounters::default(),
             warnings: WarnLimiter::new(warn_interval),
+            prev_gray: None,
+            prev_flow: None,
+            flow_mode: None,
         }
     }
 
@@ -549,30 +594,7 @@ impl Pipeline {
             reset = Some(ResetCause::Requested);
         }
 
-        // Flow: decoded and checked, or zero.
         let (mw, mh) = (self.config.input_width, self.config.input_height);
-        let flow_field = match flow.map(|f| self.prepare_flow(f, size, mw, mh)) {
-            Some(Ok(field)) => Some(field),
-            Some(Err(cause)) => {
-                PipelineCounters::bump(&mut self.counters.rejected, cause);
-                self.warnings.warn(
-                    cause,
-                    &format_args!("flow image at stamp {stamp_ns} ns unusable: {cause}"),
-                );
-                if self.config.runtime.missing_flow == MissingFlow::Skip {
-                    return Err(Reject::FlowSkipped(cause));
-                }
-                None
-            }
-            None => None,
-        };
-        let flow_use = if flow_field.is_some() {
-            FlowUse::Given
-        } else {
-            FlowUse::Zero
-        };
-        let flow_field = flow_field.unwrap_or_else(|| FlowField::zeros(mh, mw));
-
         let frame_values = resize::rgb_to_planar(
             rgb.as_raw(),
             rgb.width() as usize,
@@ -580,6 +602,14 @@ impl Pipeline {
             mw,
             mh,
         );
+        // The grey frame the internal flow needs (and the next frame's previous frame).
+        let gray = match self.config.runtime.flow_source {
+            FlowSource::Topic => None,
+            _ => Gray::from_planar_rgb01(&frame_values, mw, mh).ok(),
+        };
+        let (flow_use, flow_field) =
+            self.choose_flow(flow, size, stamp_ns, gray.as_ref(), reset.is_some())?;
+        let flow_used = flow_field.clone();
 
         if let Some(cause) = reset {
             self.engine.reset();
@@ -605,6 +635,7 @@ impl Pipeline {
             .engine
             .step(frame_values, flow_field.data, (mh, mw), wants)
             .map_err(Reject::Model)?;
+        self.remember_flow(gray, &flow_used, flow_use, stamp_ns);
         let step_time = step_started.elapsed();
         // Counted once the step is done: a frame whose step fails leaves the stamp where
         // it was, so the next frame makes the same reset, and it is counted there.
@@ -667,6 +698,7 @@ impl Pipeline {
             input_size: size,
             reset,
             flow: flow_use,
+            flow_used: Some(flow_used),
             class_ids,
             depth,
             pose: self.pose,
@@ -676,6 +708,95 @@ impl Pipeline {
             step_time,
             other_time: pre_time + post_started.elapsed(),
         })
+    }
+
+    /// The frame's flow at the model's size: the topic's when it is used and usable, else
+    /// computed from the previous frame (`flow_source` internal or auto), else zero.
+    fn choose_flow(
+        &mut self,
+        flow: Option<&Image>,
+        size: (u32, u32),
+        stamp_ns: i64,
+        gray: Option<&Gray>,
+        reset: bool,
+    ) -> Result<(FlowUse, FlowField), Reject> {
+        let (mw, mh) = (self.config.input_width, self.config.input_height);
+        let source = self.config.runtime.flow_source;
+        let given = if source == FlowSource::Internal {
+            None
+        } else {
+            flow
+        };
+        match given.map(|f| self.prepare_flow(f, size, mw, mh)) {
+            Some(Ok(field)) => return Ok((FlowUse::Given, field)),
+            Some(Err(cause)) => {
+                PipelineCounters::bump(&mut self.counters.rejected, cause);
+                self.warnings.warn(
+                    cause,
+                    &format_args!("flow image at stamp {stamp_ns} ns unusable: {cause}"),
+                );
+                if source == FlowSource::Topic
+                    && self.config.runtime.missing_flow == MissingFlow::Skip
+                {
+                    return Err(Reject::FlowSkipped(cause));
+                }
+            }
+            None => {}
+        }
+        let zero = || (FlowUse::Zero, FlowField::zeros(mh, mw));
+        // The first frame after a reset has no previous frame.
+        let (Some(cur), Some(prev), false) = (gray, self.prev_gray.as_ref(), reset) else {
+            return Ok(zero());
+        };
+        let dis = DisFlow::new(dis_config(self.config.runtime.flow_preset));
+        match dis.compute(prev, cur, self.prev_flow.as_ref()) {
+            Ok(f) => Ok((
+                FlowUse::Internal,
+                FlowField {
+                    width: f.width,
+                    height: f.height,
+                    data: f.data,
+                },
+            )),
+            Err(e) => {
+                // Both frames are at the model's size, so this names a bug, not bad input.
+                PipelineCounters::bump(&mut self.counters.rejected, "flow_internal");
+                self.warnings
+                    .warn("flow_internal", &format_args!("internal flow: {e}"));
+                Ok(zero())
+            }
+        }
+    }
+
+    /// After a frame's step: keeps its grey image and flow for the next frame's internal
+    /// flow, counts the source, and logs when auto switches between topic and internal.
+    fn remember_flow(
+        &mut self,
+        gray: Option<Gray>,
+        used: &FlowField,
+        flow_use: FlowUse,
+        stamp_ns: i64,
+    ) {
+        let name = flow_use.as_str();
+        PipelineCounters::bump(&mut self.counters.flow_sources, name);
+        self.counters.last_flow_source = Some(name);
+        if flow_use != FlowUse::Zero {
+            let last = self.flow_mode.replace(flow_use);
+            if let Some(last) = last.filter(|&l| l != flow_use) {
+                tracing::info!(
+                    "flow source: {} -> {name} at stamp {stamp_ns} ns",
+                    last.as_str()
+                );
+            }
+        }
+        if gray.is_some() {
+            self.prev_flow = (flow_use != FlowUse::Zero).then(|| Flow {
+                width: used.width,
+                height: used.height,
+                data: used.data.clone(),
+            });
+            self.prev_gray = gray;
+        }
     }
 
     /// Decodes a flow image and brings it to the model's input size, or names why not.

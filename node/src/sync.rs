@@ -8,16 +8,23 @@
 //! an earlier stamp is released first (flows arrive in order, so theirs is lost), so
 //! frames leave in stamp order. Memory is bounded: at most [`MAX_PENDING`] of each kind.
 //!
+//! With `flow_source` internal nothing waits (the pipeline computes the flow) and flows
+//! are ignored; with auto a camera frame waits for its flow only while flows arrive (one
+//! came within [`AUTO_FLOW_RECENT`]), else it leaves at once and the pipeline computes it.
+//!
 //! The synchroniser does no I/O and reads no clock: callers pass `now`, so it is tested
 //! deterministically and the DDS receive tasks only lock it briefly.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use crate::params::MissingFlow;
+use crate::params::{FlowSource, MissingFlow};
 
 /// Most camera frames and most flows held while waiting for their partner.
 pub const MAX_PENDING: usize = 8;
+
+/// With `flow_source` auto, camera frames wait for flow while one arrived this recently.
+pub const AUTO_FLOW_RECENT: Duration = Duration::from_secs(1);
 
 /// Settings (a copy of the runtime parameters).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +34,7 @@ pub struct SyncConfig {
     pub missing_flow: MissingFlow,
     /// A camera frame stamped more than this before one that waits starts a new stream.
     pub reorder_window: Duration,
+    pub flow_source: FlowSource,
 }
 
 /// A camera frame leaving the synchroniser, with its flow if one was paired.
@@ -57,6 +65,10 @@ pub struct SyncCounters {
     pub duplicate_camera: u64,
     /// A flow with the stamp of one already waiting.
     pub duplicate_flow: u64,
+    /// Released without flow for the pipeline to compute it (flow_source internal or auto).
+    pub flow_to_compute: u64,
+    /// Flows received with flow_source internal (not used).
+    pub flow_ignored: u64,
 }
 
 struct Pending<T> {
@@ -71,6 +83,8 @@ pub struct Synchronizer<C, F> {
     cameras: VecDeque<Pending<C>>,
     flows: VecDeque<Pending<F>>,
     counters: SyncCounters,
+    /// When the last flow arrived.
+    last_flow: Option<Instant>,
 }
 
 impl<C, F> Synchronizer<C, F> {
@@ -80,6 +94,7 @@ impl<C, F> Synchronizer<C, F> {
             cameras: VecDeque::new(),
             flows: VecDeque::new(),
             counters: SyncCounters::default(),
+            last_flow: None,
         }
     }
 
@@ -106,6 +121,16 @@ impl<C, F> Synchronizer<C, F> {
 
     /// Releases a camera frame without flow, per the missing-flow policy.
     fn release_unpaired(&mut self, p: Pending<C>, out: &mut Vec<Paired<C, F>>) {
+        if self.config.flow_source != FlowSource::Topic {
+            self.counters.flow_to_compute += 1;
+            out.push(Paired {
+                camera: p.item,
+                stamp_ns: p.stamp_ns,
+                flow: None,
+                received: p.arrived,
+            });
+            return;
+        }
         match self.config.missing_flow {
             MissingFlow::Zero => {
                 self.counters.missing_flow_zero += 1;
@@ -177,7 +202,7 @@ impl<C, F> Synchronizer<C, F> {
             });
             return out;
         }
-        if self.config.timeout.is_zero() {
+        if self.config.timeout.is_zero() || !self.waits_for_flow(now) {
             self.release_unpaired(
                 Pending {
                     stamp_ns,
@@ -203,10 +228,26 @@ impl<C, F> Synchronizer<C, F> {
         out
     }
 
+    /// Whether a camera frame without its flow yet waits for it.
+    fn waits_for_flow(&self, now: Instant) -> bool {
+        match self.config.flow_source {
+            FlowSource::Topic => true,
+            FlowSource::Internal => false,
+            FlowSource::Auto => self
+                .last_flow
+                .is_some_and(|t| now.saturating_duration_since(t) < AUTO_FLOW_RECENT),
+        }
+    }
+
     /// A flow image arrived. Returns the frames ready to run, in stamp order.
     pub fn push_flow(&mut self, stamp_ns: i64, flow: F, now: Instant) -> Vec<Paired<C, F>> {
         self.counters.flows += 1;
         let mut out = self.poll(now);
+        if self.config.flow_source == FlowSource::Internal {
+            self.counters.flow_ignored += 1;
+            return out;
+        }
+        self.last_flow = Some(now);
         let best = self
             .cameras
             .iter()
@@ -285,6 +326,7 @@ mod tests {
             timeout: Duration::from_millis(50),
             missing_flow: policy,
             reorder_window: Duration::from_millis(250),
+            flow_source: FlowSource::Topic,
         })
     }
 
@@ -369,8 +411,61 @@ mod tests {
             timeout: Duration::ZERO,
             missing_flow: MissingFlow::Zero,
             reorder_window: Duration::from_millis(250),
+            flow_source: FlowSource::Topic,
         });
         assert_eq!(s.push_camera(1, 1, t0).len(), 1);
+    }
+
+    fn sync_from(source: FlowSource) -> Synchronizer<&'static str, &'static str> {
+        let mut s = sync(MissingFlow::Skip);
+        let mut c = s.config();
+        c.flow_source = source;
+        s.set_config(c);
+        s
+    }
+
+    #[test]
+    fn internal_never_waits_and_ignores_flows() {
+        let t0 = Instant::now();
+        let mut s = sync_from(FlowSource::Internal);
+        assert!(s.push_flow(100 * MS, "f", t0).is_empty());
+        // Even with its flow waiting, the camera leaves at once without it.
+        assert_eq!(
+            stamps(&s.push_camera(100 * MS, "c", t0)),
+            vec![(100 * MS, false)]
+        );
+        let c = s.counters();
+        assert_eq!(
+            (c.flow_ignored, c.flow_to_compute, c.missing_flow_skipped),
+            (1, 1, 0)
+        );
+        assert_eq!(s.pending(), (0, 0));
+    }
+
+    #[test]
+    fn auto_waits_only_while_flows_arrive() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let mut s = sync_from(FlowSource::Auto);
+        // No flow seen yet: the camera leaves at once, for the pipeline to compute it.
+        assert_eq!(stamps(&s.push_camera(0, "c0", t0)), vec![(0, false)]);
+        // Flows start: the next camera waits for its flow and pairs.
+        assert!(s.push_flow(100 * MS, "f1", ms(100)).is_empty());
+        assert_eq!(
+            stamps(&s.push_camera(100 * MS, "c1", ms(101))),
+            vec![(100 * MS, true)]
+        );
+        assert!(s.push_camera(200 * MS, "c2", ms(200)).is_empty());
+        // Its flow never comes: released after the timeout without it (skip does not
+        // apply: the pipeline computes the flow).
+        assert_eq!(stamps(&s.poll(ms(260))), vec![(200 * MS, false)]);
+        // Over a second without flow: cameras no longer wait.
+        assert_eq!(
+            stamps(&s.push_camera(1200 * MS, "c3", ms(1200))),
+            vec![(1200 * MS, false)]
+        );
+        assert_eq!(s.counters().flow_to_compute, 3);
+        assert_eq!(s.counters().missing_flow_skipped, 0);
     }
 
     #[test]

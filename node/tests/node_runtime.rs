@@ -43,6 +43,8 @@ fn reset_parameters_and_unsubscribed_outputs_over_dds() {
             DOMAIN,
             &[
                 "flow_timeout:=0.3",
+                // missing_flow is what is tested: no internal flow standing in.
+                "flow_source:=topic",
                 "diagnostics_period:=0.3",
                 "reset_gap:=5.0",
             ],

@@ -99,3 +99,86 @@ fn offline_bag_to_bag_with_metrics() {
     assert!(m["miou"].as_f64().unwrap() >= 0.0 && m["depth_abs_rel"].as_f64().unwrap() > 0.0);
     assert!(m["ate_m"].as_f64().unwrap().is_finite());
 }
+
+/// A camera-only bag (`carla_to_bag --no-flow`, as most recordings are) through the node
+/// with the default `flow_source` auto: one output per frame, the flow computed from the
+/// previous frame (the first frame of the sequence on zero flow), the source reported in
+/// `/diagnostics` and in the summary.
+#[test]
+fn camera_only_bag_runs_on_internal_flow() {
+    use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    let out = dir.path().join("out");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla");
+    let made = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
+        .arg(&fixture)
+        .arg(&input)
+        .args(["--frames", "4", "--no-flow"])
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let in_bag = Bag::open(&input).unwrap();
+    assert!(
+        in_bag.topic("/camera/optical_flow").is_none(),
+        "a camera-only bag"
+    );
+    let cameras = in_bag
+        .read_all()
+        .unwrap()
+        .iter()
+        .filter(|m| m.topic.name == "/camera/image_raw")
+        .count();
+    assert!(cameras >= 2, "{cameras} camera frames");
+    let run = Command::new(env!("CARGO_BIN_EXE_perception_node"))
+        .arg("--bag")
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--random-weights",
+            "--input-width",
+            "128",
+            "--input-height",
+            "64",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let msgs = Bag::open(&out).unwrap().read_all().unwrap();
+    let odoms = msgs
+        .iter()
+        .filter(|m| m.topic.name == "/scenefilter/odom")
+        .count();
+    assert_eq!(odoms, cameras, "one output per camera frame");
+    let last: DiagnosticArray = msgs
+        .iter()
+        .rev()
+        .find(|m| m.topic.name == "/diagnostics")
+        .unwrap()
+        .decode()
+        .unwrap();
+    let value = |k: &str| scenefilter_node::diagnostics::value(&last, k).map(str::to_owned);
+    assert_eq!(value("flow_source").as_deref(), Some("internal"));
+    let internal: usize = value("flow_source.internal").unwrap().parse().unwrap();
+    let zero: usize = value("flow_source.zero").unwrap().parse().unwrap();
+    // One zero-flow frame at the start of each sequence, every other frame internal.
+    assert_eq!(internal + zero, cameras);
+    assert!(
+        zero >= 1 && internal >= cameras - zero && internal > 0,
+        "{internal} {zero}"
+    );
+    assert!(
+        stdout.contains("flow sources") && stdout.contains("internal"),
+        "{stdout}"
+    );
+}

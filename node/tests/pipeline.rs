@@ -239,7 +239,8 @@ fn bad_cameras_are_rejected_and_counted() {
 
 #[test]
 fn bad_flow_is_repaired_or_treated_as_missing() {
-    let mut p = pipeline(&[]);
+    // flow_source topic: an unusable flow means zero flow (auto would compute it).
+    let mut p = pipeline(&["--flow-source", "topic"]);
     // A few NaN/inf values: zeroed and used.
     let mut nan_flow = flow(0, W, H, 1.0);
     for i in 0..10 {
@@ -306,7 +307,7 @@ fn bad_flow_is_repaired_or_treated_as_missing() {
     assert_eq!(c.processed, 5);
 
     // With missing_flow skip, an unusable flow drops the frame.
-    let mut skip = pipeline(&["--missing-flow", "skip"]);
+    let mut skip = pipeline(&["--missing-flow", "skip", "--flow-source", "topic"]);
     let err = skip
         .process(
             &camera(0, W, H, Encoding::Rgb8),

@@ -6,7 +6,7 @@
 //! carla_to_bag ROOT OUT_BAG_DIR [--towns 1,3] [--sequences 0-4] [--frames 6] [--fps 10]
 //! ```
 //!
-//! `--compressed` writes the camera as image_transport's `compressed` transport instead: JPEG
+//! `--no-flow` writes no `/camera/optical_flow` (a camera-only bag). `--compressed` writes the camera as image_transport's `compressed` transport instead: JPEG
 //! `sensor_msgs/CompressedImage` on `/camera/image_raw/compressed` (`--jpeg-quality`).
 
 use std::path::PathBuf;
@@ -60,6 +60,10 @@ struct Args {
     /// With --compressed: JPEG quality, 1-100.
     #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: u8,
+    /// Write no /camera/optical_flow: a camera-only bag, as most recordings are (the node
+    /// computes the flow itself with flow_source auto or internal).
+    #[arg(long)]
+    no_flow: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -80,6 +84,7 @@ fn main() -> anyhow::Result<()> {
         },
         compression: parse_compression(&args.compression)?,
         jpeg_quality: args.compressed.then_some(args.jpeg_quality),
+        no_flow: args.no_flow,
     };
     let r = carla_bag::convert(&opts)?;
     eprintln!(

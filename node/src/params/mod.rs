@@ -23,8 +23,8 @@ pub mod yaml;
 pub use command_line::{CommandLine, DEFAULT_NODE_NAME};
 pub use names::resolve_name;
 pub use typed::{
-    shipped_weights, trained_input_size, Backend, ImageTransport, Inference, MissingFlow,
-    NodeParams, OutputSize, RuntimeParams, WeightsSource, WEIGHTS_ENV,
+    shipped_weights, trained_input_size, Backend, FlowPreset, FlowSource, ImageTransport,
+    Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource, WEIGHTS_ENV,
 };
 pub use value::{specs, ParamError, ParamSet, ParamSpec, ParamValue};
 pub use yaml::node_key_matches;

@@ -23,6 +23,40 @@ pub enum MissingFlow {
     Skip,
 }
 
+/// Where a frame's optical flow comes from (`flow_source` parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlowSource {
+    /// The flow topic only (frames without flow: `missing_flow`).
+    Topic,
+    /// Computed from the previous camera frame; the flow topic is not subscribed.
+    Internal,
+    /// The flow topic while flow arrives, else computed.
+    Auto,
+}
+
+impl FlowSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FlowSource::Topic => "topic",
+            FlowSource::Internal => "internal",
+            FlowSource::Auto => "auto",
+        }
+    }
+
+    /// Whether the flow topic is subscribed.
+    pub fn uses_topic(self) -> bool {
+        self != FlowSource::Internal
+    }
+}
+
+/// The DIS preset of the internal flow (`flow_preset` parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlowPreset {
+    Ultrafast,
+    Fast,
+    Medium,
+}
+
 /// Resolution of the image outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OutputSize {
@@ -165,6 +199,10 @@ pub struct RuntimeParams {
     pub reorder_window: f64,
     pub publish_tf: bool,
     pub max_nonfinite_flow: f64,
+    /// Where flow comes from; fixed at start (it decides the subscriptions).
+    pub flow_source: FlowSource,
+    /// The internal flow's preset (may change at run time).
+    pub flow_preset: FlowPreset,
 }
 
 impl Default for RuntimeParams {
@@ -387,6 +425,28 @@ impl RuntimeParams {
             reorder_window: non_negative(p, "reorder_window")?,
             publish_tf: p.bool("publish_tf"),
             max_nonfinite_flow: fraction,
+            flow_source: match p.str("flow_source").as_str() {
+                "topic" => FlowSource::Topic,
+                "internal" => FlowSource::Internal,
+                "auto" => FlowSource::Auto,
+                other => {
+                    return Err(invalid(
+                        "flow_source",
+                        format!("`{other}` is not topic, internal or auto"),
+                    ))
+                }
+            },
+            flow_preset: match p.str("flow_preset").as_str() {
+                "ultrafast" => FlowPreset::Ultrafast,
+                "fast" => FlowPreset::Fast,
+                "medium" => FlowPreset::Medium,
+                other => {
+                    return Err(invalid(
+                        "flow_preset",
+                        format!("`{other}` is not ultrafast, fast or medium"),
+                    ))
+                }
+            },
         })
     }
 }
