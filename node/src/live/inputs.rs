@@ -81,7 +81,8 @@ enum CameraSubscription {
 /// The node's inputs, with their resolved names.
 pub(super) struct Inputs {
     camera: (CameraSubscription, String),
-    flow: (Subscription<Image>, String),
+    /// `None` with flow_source internal.
+    flow: Option<(Subscription<Image>, String)>,
     info: (Subscription<CameraInfo>, String),
     reset: (Subscription<Empty>, String),
 }
@@ -105,33 +106,38 @@ impl Inputs {
         };
         Ok(Inputs {
             camera,
-            flow: subscribe(node, cl, flow, type_name::<Image>())?,
+            flow: match p.runtime.flow_source.uses_topic() {
+                true => Some(subscribe(node, cl, flow, type_name::<Image>())?),
+                false => None,
+            },
             info: subscribe(node, cl, info, type_name::<CameraInfo>())?,
             reset: subscribe(node, cl, reset, MessageTypeName::new("std_msgs", "Empty"))?,
         })
     }
 
-    /// The resolved camera and flow topics.
+    /// The resolved camera and flow topics (`internal flow` without a flow subscription).
     pub(super) fn names(&self) -> (&str, &str) {
-        (&self.camera.1, &self.flow.1)
+        let flow = self.flow.as_ref().map_or("internal flow", |f| f.1.as_str());
+        (&self.camera.1, flow)
     }
 
     /// The receive side, until an input stream ends: each loop only deserialises, pairs
     /// and hands over.
     pub(super) async fn receive(&self, shared: &Shared) {
-        let flow = receive(
-            shared,
-            (&self.flow.0, &self.flow.1),
-            Some("flow_undecodable"),
-            |img| {
+        let flow = async {
+            let Some((sub, name)) = &self.flow else {
+                return std::future::pending().await;
+            };
+            receive(shared, (sub, name), Some("flow_undecodable"), |img| {
                 let stamp = img.header.stamp.to_nanos();
                 let ready = lock(&shared.sync).push_flow(stamp, img, Instant::now());
                 ready.into_iter().for_each(|p| {
                     shared.slot.put(p);
                 });
                 Ok(())
-            },
-        );
+            })
+            .await
+        };
         let info = receive(shared, (&self.info.0, &self.info.1), None, |info| {
             tracing::trace!("camera_info {}x{}", info.width, info.height);
             *lock(&shared.camera_info) = Some(info);

@@ -56,6 +56,7 @@ pub fn sync_config(rt: &RuntimeParams) -> SyncConfig {
         timeout: Duration::from_secs_f64(rt.flow_timeout),
         missing_flow: rt.missing_flow,
         reorder_window: Duration::from_secs_f64(rt.reorder_window),
+        flow_source: rt.flow_source,
     }
 }
 

@@ -25,8 +25,9 @@ pub use command_line::{CommandLine, DEFAULT_NODE_NAME};
 pub use names::resolve_name;
 pub use qos_overrides::{QosOverride, QosOverrides};
 pub use typed::{
-    shipped_weights, trained_input_size, Backend, DepthEncoding, ImageTransport, Inference,
-    MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource, WEIGHTS_ENV,
+    shipped_weights, trained_input_size, Backend, DepthEncoding, FlowPreset, FlowSource,
+    ImageTransport, Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams, WeightsSource,
+    WEIGHTS_ENV,
 };
 pub use value::{specs, ParamError, ParamSet, ParamSpec, ParamValue};
 pub use yaml::node_key_matches;
