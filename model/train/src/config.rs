@@ -192,6 +192,11 @@ pub struct TrainConfig {
     /// `false` (`--burn-step`) uses burn autodiff. A resumed run keeps its step.
     #[serde(default = "default_fast_step")]
     pub fast_step: bool,
+    /// Share of the clips (training and validation; chosen by `seed` and the clip, the same
+    /// every epoch) whose flow is estimated from their frames instead of read from the
+    /// dataset (`flow_source`): 1 is `--flow-source internal`.
+    #[serde(default)]
+    pub internal_flow_fraction: f64,
 }
 
 fn default_fast_step() -> bool {
@@ -226,6 +231,7 @@ impl TrainConfig {
             workers: default_workers(),
             excluded: Vec::new(),
             fast_step: default_fast_step(),
+            internal_flow_fraction: 0.0,
         }
     }
 
@@ -449,6 +455,13 @@ pub struct TrainArgs {
     /// Train with burn autodiff instead of the fast CPU step.
     #[arg(long)]
     pub burn_step: bool,
+    /// The flow the network sees: dataset (the flow files) or internal (estimated from the
+    /// frames, as the node's flow_source:=internal); see --internal-flow-fraction.
+    #[arg(long, value_enum)]
+    pub flow_source: Option<crate::flow_source::FlowSource>,
+    /// Share of clips trained on estimated flow, 0..=1 (overrides --flow-source).
+    #[arg(long)]
+    pub internal_flow_fraction: Option<f64>,
 }
 
 impl TrainArgs {
@@ -462,6 +475,20 @@ impl TrainArgs {
         }
         if self.burn_step {
             base.fast_step = false;
+        }
+        match self.flow_source {
+            Some(crate::flow_source::FlowSource::Dataset) => base.internal_flow_fraction = 0.0,
+            Some(crate::flow_source::FlowSource::Internal) => base.internal_flow_fraction = 1.0,
+            None => {}
+        }
+        if let Some(f) = self.internal_flow_fraction {
+            if !(0.0..=1.0).contains(&f) {
+                return Err(crate::TrainError::Config {
+                    field: "internal_flow_fraction".into(),
+                    reason: format!("{f} is not in 0..=1"),
+                });
+            }
+            base.internal_flow_fraction = f;
         }
         if let Some(v) = &self.init_from {
             base.init_from = Some(v.clone());

@@ -14,6 +14,7 @@
 //! - [`data_parallel`]: one training step over several devices (`--devices 0,1`);
 //! - [`eval`]: metrics accumulated over clips, the baselines, the evaluation driver, its
 //!   pictures and its Rerun log;
+//! - [`flow_source`]: the dataset's flow or flow estimated from the clips (`--flow-source`);
 //! - [`error`]: the [`TrainError`] of all of them.
 
 pub mod batch;
@@ -22,6 +23,7 @@ pub mod config;
 pub mod data_parallel;
 pub mod error;
 pub mod eval;
+pub mod flow_source;
 pub mod log;
 pub mod plots;
 pub mod trainer;

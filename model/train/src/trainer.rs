@@ -31,6 +31,7 @@ use crate::error::{io_error, Result, TrainError};
 use crate::eval::accumulator::MetricsAccumulator;
 use crate::eval::clips::{corruption_transform, run_model};
 use crate::eval::driver::{split_name, train_config_path_for};
+use crate::flow_source::with_estimated_flow;
 use crate::log::{self, MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
 use crate::plots::draw_run_plots;
 use scenefilter_data::carla::{ClipDataset, Split};
@@ -365,7 +366,11 @@ fn train_loop(
 ) -> Result<RunOutcome> {
     let train = Arc::new(train);
     let validation = Arc::new(validation);
-    let transform = corruption_transform(config.corrupted, config.seed);
+    let transform = with_estimated_flow(
+        corruption_transform(config.corrupted, config.seed),
+        config.internal_flow_fraction,
+        config.seed,
+    );
     let steps_path = run.join("steps.csv");
     let metrics_path = run.join("metrics.csv");
     let batch_size = config.batch_size;

@@ -3,7 +3,8 @@
 //! ```text
 //! evaluate --data ROOT [--split test] [--weights PATH.bpk] --out DIR
 //! ```
-//! The weights default to the shipped ones (`model/weights/scenefilter_default.bpk`). DIR
+//! `--flow-source internal` gives the network flow estimated from the frames instead of the
+//! dataset's. The weights default to the shipped ones (`model/weights/scenefilter_default.bpk`). DIR
 //! receives `report.json`, `per_class_iou.md`, `trajectory.png` and `grid.png`.
 //! `--rerun save:PATH.rrd` (or `connect[:URL]`) also logs the streamed first sequence to
 //! Rerun: input, predicted and true segmentation and depth, both trajectories, per-frame
@@ -73,6 +74,10 @@ struct Cli {
     /// Compute backend: cpu (default), wgpu or cuda (a build with that feature).
     #[arg(long, default_value = "cpu")]
     backend: scenefilter_net::device::BackendKind,
+    /// The flow the network sees: dataset (the flow files) or internal (estimated from the
+    /// frames by scenefilter-flow, as the node's flow_source:=internal computes it).
+    #[arg(long, value_enum, default_value = "dataset")]
+    flow_source: scenefilter_train::flow_source::FlowSource,
 }
 
 fn main() -> Result<()> {
@@ -105,6 +110,7 @@ fn main() -> Result<()> {
         grid_clip: cli.grid_clip,
         rerun: cli.rerun.clone(),
         backend: cli.backend,
+        flow_source: cli.flow_source,
         ..EvalOptions::new(&cli.data, split, &weights, &cli.out)
     };
     let bar = indicatif::ProgressBar::new(0);

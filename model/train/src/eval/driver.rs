@@ -16,6 +16,7 @@ use super::pictures::{write_grid, write_trajectory_plot};
 use super::rerun::log_sequence;
 use crate::batch::{make_batch, predictions};
 use crate::error::{io_error, Result, TrainError};
+use crate::flow_source::{with_estimated_flow, FlowSource};
 use scenefilter_data::carla::{ClipDataset, Split};
 use scenefilter_data::loader::ClipTransform;
 use scenefilter_data::metrics::{ate, rpe};
@@ -60,6 +61,8 @@ pub struct EvalOptions {
     pub rerun: scenefilter_viz::RerunSink,
     /// The compute backend the network runs on (burn's forward; the CPU by default).
     pub backend: scenefilter_net::device::BackendKind,
+    /// The flow the network sees: the dataset's, or estimated from the frames.
+    pub flow_source: FlowSource,
 }
 
 impl EvalOptions {
@@ -89,6 +92,7 @@ impl EvalOptions {
             grid_clip: 0,
             rerun: scenefilter_viz::RerunSink::Off,
             backend: scenefilter_net::device::BackendKind::Cpu,
+            flow_source: FlowSource::Dataset,
         }
     }
 }
@@ -124,6 +128,9 @@ pub struct Report {
     pub width: usize,
     pub clip_frames: usize,
     pub corrupted: bool,
+    /// The flow the network saw.
+    #[serde(default)]
+    pub flow_source: FlowSource,
     pub backend: String,
     pub seconds: f64,
     pub depth_eval_range_m: [f64; 2],
@@ -232,7 +239,15 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
     std::fs::create_dir_all(&options.out).map_err(|e| io_error(&options.out, e))?;
     let dataset = Arc::new(dataset);
     let total = dataset.len();
-    let transform = corruption_transform(options.corrupted, options.seed);
+    let internal_fraction = match options.flow_source {
+        FlowSource::Dataset => 0.0,
+        FlowSource::Internal => 1.0,
+    };
+    let transform = with_estimated_flow(
+        corruption_transform(options.corrupted, options.seed),
+        internal_fraction,
+        options.seed,
+    );
     let acc = run_model(
         &model,
         dataset.clone(),
@@ -286,6 +301,7 @@ pub fn evaluate(options: &EvalOptions, mut progress: impl FnMut(usize, usize)) -
         width,
         clip_frames: frames,
         corrupted: options.corrupted,
+        flow_source: options.flow_source,
         backend: options.backend.describe(),
         seconds: started.elapsed().as_secs_f64(),
         depth_eval_range_m: [DEPTH_EVAL_MIN_M, DEPTH_EVAL_MAX_M],
