@@ -338,6 +338,9 @@ pub(crate) fn frame_backward(
     }
 }
 
+/// Each training BatchNorm with its batch mean and variance (for its running statistics).
+pub(crate) type BnStats = Vec<(BnP, Vec<f32>, Vec<f32>)>;
+
 /// What the clip's segmentation decoder keeps: a tape per frame, and per stage the normalised
 /// conv outputs (per frame) and the batch variance.
 pub(crate) struct SegRecord {
@@ -354,7 +357,7 @@ pub(crate) fn seg_train_forward(
     wt: Weights,
     up0: Vec<Buf>,
     hw: [usize; 2],
-) -> (Vec<Vec<f32>>, SegRecord, Vec<(BnP, Vec<f32>, Vec<f32>)>) {
+) -> (Vec<Vec<f32>>, SegRecord, BnStats) {
     let mut rec = SegRecord {
         tapes: up0.iter().map(|_| Tape::new(true)).collect(),
         xhat: Vec::new(),

@@ -277,24 +277,50 @@ pub(super) fn forward(
     });
 }
 
+/// The rows of `A` (4x2) in Winograd F(2x2, 3x3)'s output transform `A^T m A`.
+const A: [[f32; 2]; 4] = [[1.0, 0.0], [1.0, 1.0], [1.0, -1.0], [0.0, -1.0]];
+
 multiversion! {
     /// The output gradient's 2x2 tiles of strips `s0..s1` transformed by `A g A^T` (4x4, zero
-    /// outside the plane), into `u[16, cout, tiles]`.
-    fn grad_transform(gy: &[f32], cout: usize, h: usize, w: usize, s0: usize, s1: usize, u: &mut [f32]) {
+    /// outside the plane), into `u[16, cout, tiles]`: each tile row split into its even and odd
+    /// columns first, so every one of the 16 outputs is a contiguous run.
+    fn grad_transform(
+        gy: &[f32],
+        cout: usize,
+        h: usize,
+        w: usize,
+        s0: usize,
+        s1: usize,
+        u: &mut [f32],
+        scratch: &mut Vec<f32>,
+    ) {
         let (tw, hw) = (w.div_ceil(2), h * w);
         let n = (s1 - s0) * tw;
+        scratch.resize(4 * tw, 0.0);
         for o in 0..cout {
             for s in s0..s1 {
-                let row = |y: usize| if y < h { &gy[o * hw + y * w..][..w] } else { &gy[..0] };
-                let (r0, r1) = (row(2 * s), row(2 * s + 1));
-                let at = |r: &[f32], x: usize| r.get(x).copied().unwrap_or(0.0);
-                for t in 0..tw {
-                    let g = [[at(r0, 2 * t), at(r0, 2 * t + 1)], [at(r1, 2 * t), at(r1, 2 * t + 1)]];
-                    // A g: rows g0, g0 + g1, g0 - g1, -g1; then the same across the columns.
-                    let rows = [g[0], [g[0][0] + g[1][0], g[0][1] + g[1][1]], [g[0][0] - g[1][0], g[0][1] - g[1][1]], [-g[1][0], -g[1][1]]];
-                    for (i, [a, b]) in rows.into_iter().enumerate() {
-                        for (j, v) in [a, a + b, a - b, -b].into_iter().enumerate() {
-                            u[((i * 4 + j) * cout + o) * n + (s - s0) * tw + t] = v;
+                for (k, eo) in scratch.chunks_exact_mut(2 * tw).enumerate() {
+                    let (e, od) = eo.split_at_mut(tw);
+                    e.fill(0.0);
+                    od.fill(0.0);
+                    if 2 * s + k < h {
+                        let row = &gy[o * hw + (2 * s + k) * w..][..w];
+                        for (t, pair) in row.chunks(2).enumerate() {
+                            e[t] = pair[0];
+                            od[t] = pair.get(1).copied().unwrap_or(0.0);
+                        }
+                    }
+                }
+                let (e0, o0) = (&scratch[..tw], &scratch[tw..2 * tw]);
+                let (e1, o1) = (&scratch[2 * tw..3 * tw], &scratch[3 * tw..]);
+                let base = (s - s0) * tw;
+                for (i, [p, q]) in A.into_iter().enumerate() {
+                    for (j, [x, y]) in A.into_iter().enumerate() {
+                        let dst = &mut u[((i * 4 + j) * cout + o) * n + base..][..tw];
+                        for t in 0..tw {
+                            // Row i of A g is (a, b) = p (e0, o0) + q (e1, o1); then column j.
+                            let (a, b) = (p * e0[t] + q * e1[t], p * o0[t] + q * o1[t]);
+                            dst[t] = x * a + y * b;
                         }
                     }
                 }
@@ -326,14 +352,15 @@ pub(super) fn weight_grad(
         .into_par_iter()
         .map(|group| {
             let mut acc = vec![0.0f32; 16 * cout * cin];
-            let (mut v, mut u, mut scratch) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut v, mut u) = (Vec::new(), Vec::new());
+            let (mut scratch, mut rows) = (Vec::new(), Vec::new());
             for band in group * per_group..((group + 1) * per_group).min(bands) {
                 let (s0, s1) = (band * per_band, (band * per_band + per_band).min(strips));
                 let n = (s1 - s0) * tw;
                 v.resize(16 * cin * n, 0.0);
                 u.resize(16 * cout * n, 0.0);
                 winograd_input_transform(inputs, h, w, s0, s1, &mut v, &mut scratch);
-                grad_transform(gy, cout, h, w, s0, s1, &mut u);
+                grad_transform(gy, cout, h, w, s0, s1, &mut u, &mut rows);
                 for xi in 0..16 {
                     let lhs = (u[xi * cout * n..].as_ptr(), 1, n as isize);
                     let rhs = (v[xi * cin * n..].as_ptr(), n as isize, 1);
