@@ -1,22 +1,20 @@
 //! Offline mode over a bag made from the CARLA-layout fixture by `carla_to_bag`: every
 //! output topic is written for every frame with the input stamps, and the metrics against
-//! the bag's ground truth are printed and saved.
+//! the bag's ground truth are printed and saved; a camera-only bag runs on internal flow.
 
 use std::process::Command;
 
 use scenefilter_msgs::bag::Bag;
 use scenefilter_msgs::sensor_msgs::Image;
 
-#[test]
-fn offline_bag_to_bag_with_metrics() {
-    let dir = tempfile::tempdir().unwrap();
-    let input = dir.path().join("in");
-    let out = dir.path().join("out");
+/// `carla_to_bag` on the fixture's first 4 frames (with `extra` flags) into `input`.
+fn convert_fixture(input: &std::path::Path, extra: &[&str]) {
     let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla");
     let made = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
         .arg(&fixture)
-        .arg(&input)
+        .arg(input)
         .args(["--frames", "4"])
+        .args(extra)
         .output()
         .unwrap();
     assert!(
@@ -24,11 +22,15 @@ fn offline_bag_to_bag_with_metrics() {
         "{}",
         String::from_utf8_lossy(&made.stderr)
     );
+}
+
+/// `perception_node --bag input --out out` on a small random network; its stdout.
+fn run_offline(input: &std::path::Path, out: &std::path::Path) -> String {
     let run = Command::new(env!("CARGO_BIN_EXE_perception_node"))
         .arg("--bag")
-        .arg(&input)
+        .arg(input)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .args([
             "--random-weights",
             "--input-width",
@@ -38,12 +40,22 @@ fn offline_bag_to_bag_with_metrics() {
         ])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     assert!(
         run.status.success(),
         "{stdout}\n{}",
         String::from_utf8_lossy(&run.stderr)
     );
+    stdout
+}
+
+#[test]
+fn offline_bag_to_bag_with_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    let out = dir.path().join("out");
+    convert_fixture(&input, &[]);
+    let stdout = run_offline(&input, &out);
     assert!(
         stdout.contains("mIoU") && stdout.contains("ATE"),
         "{stdout}"
@@ -110,18 +122,7 @@ fn camera_only_bag_runs_on_internal_flow() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in");
     let out = dir.path().join("out");
-    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/carla");
-    let made = Command::new(env!("CARGO_BIN_EXE_carla_to_bag"))
-        .arg(&fixture)
-        .arg(&input)
-        .args(["--frames", "4", "--no-flow"])
-        .output()
-        .unwrap();
-    assert!(
-        made.status.success(),
-        "{}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    convert_fixture(&input, &["--no-flow"]);
     let in_bag = Bag::open(&input).unwrap();
     assert!(
         in_bag.topic("/camera/optical_flow").is_none(),
@@ -134,26 +135,7 @@ fn camera_only_bag_runs_on_internal_flow() {
         .filter(|m| m.topic.name == "/camera/image_raw")
         .count();
     assert!(cameras >= 2, "{cameras} camera frames");
-    let run = Command::new(env!("CARGO_BIN_EXE_perception_node"))
-        .arg("--bag")
-        .arg(&input)
-        .arg("--out")
-        .arg(&out)
-        .args([
-            "--random-weights",
-            "--input-width",
-            "128",
-            "--input-height",
-            "64",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let stdout = run_offline(&input, &out);
     let msgs = Bag::open(&out).unwrap().read_all().unwrap();
     let odoms = msgs
         .iter()

@@ -228,7 +228,7 @@ impl DisFlow {
         // prev(p + d) = cur(p); the dataset's flow is -d.
         let pyr_cur = image::pyramid(cur, coarsest);
         let pyr_prev = image::pyramid(prev, coarsest);
-        let init_d = init.map(|f| image::Field::from_flow_negated(f));
+        let init_d = init.map(image::Field::from_flow_negated);
         let mut d: Option<image::Field> = None;
         for level in (cfg.finest_scale..=coarsest).rev() {
             let (i0, i1) = (&pyr_cur[level], &pyr_prev[level]);

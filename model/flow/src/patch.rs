@@ -144,9 +144,9 @@ fn search_patch(
     residuals(im, &tpl, x0, y0, size, d, &mut r);
     for _ in 0..iterations {
         let (mut bx, mut by) = (0f32, 0f32);
-        for k in 0..r.len() {
-            bx += tpl.cgx[k] * r[k];
-            by += tpl.cgy[k] * r[k];
+        for ((gx, gy), e) in tpl.cgx.iter().zip(&tpl.cgy).zip(&r) {
+            bx += gx * e;
+            by += gy * e;
         }
         let (sx, sy) = (ixx * bx + ixy * by, ixy * bx + iyy * by);
         d = (d.0 - sx, d.1 - sy);
