@@ -456,12 +456,8 @@ impl LiveTruth {
         cl: &crate::params::CommandLine,
         params: &crate::params::NodeParams,
     ) -> anyhow::Result<LiveTruth> {
-        use ros2_client::qos::{Durability, History};
         use scenefilter_msgs::RosMessage;
-        let qos = ros2_client::QosProfile::publisher_default()
-            .durability(Durability::Volatile)
-            .history(History::KeepLast { depth: 10 })
-            .reliability_best_effort();
+        let qos = crate::qos::sensor_data(10);
         let topic = |node: &mut ros2_client::Node, name: &str, package: &str, type_name: &str| {
             let resolved = cl.resolve_topic(name);
             let ros_name = ros2_client::Name::parse(&resolved)

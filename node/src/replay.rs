@@ -263,23 +263,14 @@ pub fn playback_qos(recorded: &[QosProfile], over: Option<&QosOverride>) -> QosP
 
 /// The ros2-client form of a bag QoS profile.
 pub fn to_ros2_qos(p: &QosProfile) -> ros2_client::QosProfile {
-    use ros2_client::qos as q;
-    let mut out = ros2_client::QosProfile::publisher_default();
-    out = match p.reliability {
-        Reliability::BestEffort => out.reliability_best_effort(),
-        _ => out.reliability_reliable(q::WhenFull::DEFAULT),
+    let qos = crate::qos::Qos {
+        reliable: p.reliability != Reliability::BestEffort,
+        depth: p.depth.max(1) as usize,
+        keep_all: p.history == History::KeepAll,
+        transient_local: p.durability == Durability::TransientLocal,
     };
-    out = out.durability(match p.durability {
-        Durability::TransientLocal => q::Durability::TransientLocal,
-        _ => q::Durability::Volatile,
-    });
-    out = out.history(match p.history {
-        History::KeepAll => q::History::KeepAll,
-        _ => q::History::KeepLast {
-            depth: p.depth.max(1) as usize,
-        },
-    });
-    out.deadline(p.deadline.as_std())
+    qos.profile()
+        .deadline(p.deadline.as_std())
         .lifespan(p.lifespan.as_std())
 }
 

@@ -13,7 +13,6 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
 use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
@@ -60,15 +59,13 @@ pub use scenefilter_node::ros_context::type_name;
 
 /// Reliable, keep last `depth`.
 pub fn reliable(depth: usize) -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth })
+    scenefilter_node::qos::reliable(depth)
 }
 
 /// The default subscription QoS (best effort), keep last `depth`: what the node's image
 /// outputs offer.
 pub fn keep_last(depth: usize) -> QosProfile {
-    QosProfile::subscription_default().history(History::KeepLast { depth })
+    scenefilter_node::qos::sensor_data(depth)
 }
 
 /// `/ns/base` as a ROS name (`/diagnostics` is `diagnostics` in `/`).
@@ -268,9 +265,7 @@ impl Probe {
         let input_qos = if reliable_inputs {
             reliable(50)
         } else {
-            QosProfile::publisher_default()
-                .reliability_best_effort()
-                .history(History::KeepLast { depth: 10 })
+            keep_last(10)
         };
         let camera = publisher::<Image>(&mut node, "/camera/image_raw", &input_qos);
         let flow = publisher::<Image>(&mut node, "/camera/optical_flow", &input_qos);

@@ -67,9 +67,7 @@ fn subscribe<M: serde::de::DeserializeOwned + Send + Sync + 'static>(
     ty: &str,
     log: Log<M>,
 ) {
-    let qos = ros2_client::QosProfile::subscription_default()
-        .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
-        .history(ros2_client::qos::History::KeepLast { depth: 100 });
+    let qos = scenefilter_node::qos::reliable(100);
     let topic = node
         .create_topic(
             &Name::parse(topic).unwrap(),

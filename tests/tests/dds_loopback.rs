@@ -5,8 +5,7 @@
 use std::time::Duration;
 
 use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
-use ros2_client::{Name, NodeName, NodeOptions, QosProfile};
+use ros2_client::{Name, NodeName, NodeOptions};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::image;
 use scenefilter_msgs::nav_msgs::Odometry;
@@ -29,9 +28,7 @@ fn image_and_odometry_over_loopback() {
 }
 
 async fn exchange() {
-    let qos = QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 10 });
+    let qos = scenefilter_node::qos::reliable(10);
 
     let ctx_a = loopback_context(71);
     let ctx_b = loopback_context(71);

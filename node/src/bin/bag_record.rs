@@ -11,7 +11,6 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use clap::Parser;
 use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
 use ros2_client::{Name, NodeOptions, QosProfile};
 use scenefilter_msgs::bag::{BagWriter, QosProfile as BagQos, TopicId, WriterOptions};
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
@@ -116,15 +115,7 @@ async fn main() -> Result<()> {
     scenefilter_node::logging::init("info");
     let args = Args::parse();
 
-    let qos = if !args.reliable {
-        QosProfile::subscription_default()
-            .reliability_best_effort()
-            .history(History::KeepLast { depth: 10 })
-    } else {
-        QosProfile::subscription_default()
-            .reliability_reliable(WhenFull::DEFAULT)
-            .history(History::KeepLast { depth: 10 })
-    };
+    let qos = scenefilter_node::qos::profile(args.reliable, 10);
     let bag_qos = if !args.reliable {
         BagQos::sensor_data(10)
     } else {

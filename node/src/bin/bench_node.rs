@@ -21,7 +21,6 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _};
 use clap::Parser;
 use futures::StreamExt;
-use ros2_client::qos::{History, WhenFull};
 use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use scenefilter_msgs::builtin_interfaces::Time;
 use scenefilter_msgs::diagnostic_msgs::DiagnosticArray;
@@ -261,10 +260,8 @@ async fn drive(a: &Args, mut bare: Bare) -> anyhow::Result<()> {
     ))?;
     tokio::spawn(dds(node.spinner())?.spin());
     let timing = Arc::new(Mutex::new(Timing::default()));
-    let sensor = QosProfile::subscription_default().history(History::KeepLast { depth: 20 });
-    let reliable = QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .history(History::KeepLast { depth: 20 });
+    let sensor = scenefilter_node::qos::sensor_data(20);
+    let reliable = scenefilter_node::qos::reliable(20);
     let image_stamp: fn(&Image) -> i64 = |m| m.header.stamp.to_nanos();
     time_output(
         &mut node,

@@ -127,9 +127,7 @@ fn main() -> anyhow::Result<()> {
         )
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     runtime.spawn(node.spinner().map_err(|e| anyhow::anyhow!("{e:?}"))?.spin());
-    let qos = ros2_client::QosProfile::subscription_default()
-        .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
-        .history(ros2_client::qos::History::KeepLast { depth: 10 });
+    let qos = scenefilter_node::qos::reliable(10);
     let t = node
         .create_topic(
             &Name::parse("/camera/image_raw")?,

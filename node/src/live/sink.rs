@@ -2,7 +2,7 @@
 //! them now ([`Audience`]).
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use ros2_client::{MessageTypeName, Node, Publisher};
@@ -16,6 +16,7 @@ use super::inputs::topic;
 use crate::outputs::{Kind, Output, OutputMessage, OutputSet, Sink, OUTPUTS};
 use crate::params::qos_overrides::Role;
 use crate::params::{CommandLine, NodeParams};
+use crate::pipeline::WarnLimiter;
 use crate::qos::Qos;
 
 /// The readers of the node's outputs, asked at each frame from the participant's
@@ -99,13 +100,13 @@ enum AnyPublisher {
 
 /// The DDS side of the outputs: one publisher per row of [`OUTPUTS`], open only while
 /// active (a managed node's inactive state sends nothing, as rclcpp's lifecycle publishers
-/// do); image outputs leave at least `spacing` after the previous one.
+/// do). Image outputs leave from a thread of their own, at least `image_spacing` apart, so
+/// that the spacing never holds up the inference thread.
 pub(super) struct DdsSink {
-    publishers: Vec<AnyPublisher>,
-    active: AtomicBool,
-    spacing: Duration,
-    /// When the last image left.
-    last_image: Mutex<Option<Instant>>,
+    publishers: Arc<Vec<AnyPublisher>>,
+    active: Arc<AtomicBool>,
+    images: Option<mpsc::Sender<(usize, Image)>>,
+    image_thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl DdsSink {
@@ -137,11 +138,21 @@ impl DdsSink {
                 }
             });
         }
+        let publishers = Arc::new(publishers);
+        let active = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = mpsc::channel();
+        let spacing = Duration::from_secs_f64(p.image_spacing);
+        let image_thread = {
+            let (publishers, active) = (publishers.clone(), active.clone());
+            std::thread::Builder::new()
+                .name("image-outputs".into())
+                .spawn(move || send_images(&rx, &publishers, &active, spacing))?
+        };
         Ok(DdsSink {
             publishers,
-            active: AtomicBool::new(false),
-            spacing: Duration::from_secs_f64(p.image_spacing),
-            last_image: Mutex::new(None),
+            active,
+            images: Some(tx),
+            image_thread: Some(image_thread),
         })
     }
 
@@ -153,21 +164,47 @@ impl DdsSink {
     pub(super) fn is_active(&self) -> bool {
         self.active.load(Ordering::Acquire)
     }
+}
 
-    /// Waits until `spacing` has passed since the last image left. Same-host readers on
-    /// Fast DDS (and any reader on UDP) take a frame's images from one socket buffer, 212
-    /// KB by Linux's default: the images of a frame sent back to back overflow it, and the
-    /// reader loses the last ones (README-perception_node.md, Delivery).
-    fn space_image(&self) {
-        let mut last = super::lock(&self.last_image);
-        if let Some(at) = *last {
-            let due = at + self.spacing;
+impl Drop for DdsSink {
+    /// The images still queued leave before the publishers go.
+    fn drop(&mut self) {
+        self.images.take();
+        if let Some(t) = self.image_thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The image thread: each image `spacing` after the previous one. Same-host readers on
+/// Fast DDS (and any reader on UDP) take a frame's images from one socket buffer, 212 KB
+/// by Linux's default: the images of a frame sent back to back overflow it, and the reader
+/// loses the last ones (README-perception_node.md, Delivery).
+fn send_images(
+    rx: &mpsc::Receiver<(usize, Image)>,
+    publishers: &[AnyPublisher],
+    active: &AtomicBool,
+    spacing: Duration,
+) {
+    let mut last: Option<Instant> = None;
+    let mut warn = WarnLimiter::new(Duration::from_secs(10));
+    while let Ok((index, image)) = rx.recv() {
+        if let Some(at) = last {
+            let due = at + spacing;
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);
             }
         }
-        *last = Some(Instant::now());
+        last = Some(Instant::now());
+        if !active.load(Ordering::Acquire) {
+            continue;
+        }
+        if let AnyPublisher::Image(p) = &publishers[index] {
+            if let Err(e) = p.publish(image) {
+                warn.warn("publish", &format_args!("{}: {e:?}", OUTPUTS[index].name));
+            }
+        }
     }
 }
 
@@ -181,10 +218,12 @@ impl Sink for &DdsSink {
             return Ok(());
         }
         match (&self.publishers[output as usize], msg) {
-            (AnyPublisher::Image(p), OutputMessage::Image(m)) => {
-                self.space_image();
-                p.publish(m).map_err(e)
-            }
+            (AnyPublisher::Image(_), OutputMessage::Image(m)) => match &self.images {
+                Some(tx) => tx
+                    .send((output as usize, m))
+                    .map_err(|_| "the image thread has ended".to_string()),
+                None => Err("the image thread has ended".into()),
+            },
             (AnyPublisher::PoseStamped(p), OutputMessage::PoseStamped(m)) => {
                 p.publish(m).map_err(e)
             }
