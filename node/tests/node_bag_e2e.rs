@@ -165,6 +165,10 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
         "input_qos:=reliable",
         "-p",
         "flow_timeout:=0.5",
+        // The bad and missing flows are counted as the topic's: no internal flow (auto
+        // would not wait for the flow of a frame after a pause of over a second).
+        "-p",
+        "flow_source:=topic",
         "-p",
         "diagnostics_period:=0.5",
     ])
