@@ -7,6 +7,8 @@
 //!   one conversion of CARLA's left-handed extrinsics to REP-103 ([`carla::carla_to_rep103`]).
 //! - [`loader`]: clips decoded ahead of the consumer on worker threads.
 //! - [`corrupt`]: Corrupted CARLA (noise, illumination, blur), seeded per clip.
+//! - [`augment`]: photometric augmentation at training time (colour jitter, blur, noise,
+//!   JPEG), drawn per clip and epoch.
 //! - [`synth`]: a procedural generator of CARLA-like sequences in the same layout.
 //! - [`palette`]: the 22 classes with CARLA's names and colours.
 //! - [`pickle`], [`npy`], [`flo`]: the file formats (Python pickle, NumPy, Middlebury).
@@ -41,6 +43,7 @@
 //! # }
 //! ```
 
+pub mod augment;
 pub mod carla;
 pub mod corrupt;
 pub mod flo;

@@ -122,6 +122,10 @@ pub struct TrainConfig {
     /// Train and validate on Corrupted CARLA (corruptions seeded by `seed` and the clip).
     #[serde(default)]
     pub corrupted: bool,
+    /// Photometric augmentation of the training clips (colour jitter, blur, noise, JPEG;
+    /// `scenefilter_data::augment`), drawn per clip and epoch, besides `corrupted`.
+    #[serde(default)]
+    pub augment: bool,
     /// Weights to start from (`finetune`: a pretrain run's `weights/last.bpk`, or any
     /// weights file whose config matches `model`).
     #[serde(default)]
@@ -205,6 +209,7 @@ impl TrainConfig {
             regime,
             data: data.into(),
             corrupted: false,
+            augment: false,
             init_from: None,
             epochs: default_epochs(),
             batch_size: default_batch(),
@@ -389,6 +394,10 @@ pub struct TrainArgs {
     /// Train on Corrupted CARLA (noise, illumination, blur; seeded per clip).
     #[arg(long)]
     pub corrupted: bool,
+    /// Augment the training clips photometrically (colour jitter, blur, noise, JPEG), drawn
+    /// per clip and epoch.
+    #[arg(long)]
+    pub augment: bool,
     /// Weights to start from (finetune: the pretrain run's RUN/weights/last.bpk).
     #[arg(long = "init")]
     pub init_from: Option<PathBuf>,
@@ -459,6 +468,9 @@ impl TrainArgs {
         }
         if self.corrupted {
             base.corrupted = true;
+        }
+        if self.augment {
+            base.augment = true;
         }
         if self.burn_step {
             base.fast_step = false;
@@ -550,10 +562,14 @@ mod tests {
             rotation_weight: Some(50.0),
             model: Some(ModelPreset::Tiny),
             corrupted: true,
+            augment: true,
             ..TrainArgs::default()
         };
         let c = args.apply(base).unwrap();
-        assert_eq!((c.epochs, c.lr, c.corrupted), (3, 1e-3, true));
+        assert_eq!(
+            (c.epochs, c.lr, c.corrupted, c.augment),
+            (3, 1e-3, true, true)
+        );
         assert_eq!(c.loss.rotation_weight, 50.0);
         assert_eq!(c.model.encoder.channels, vec![8, 16]);
         let text = serde_json::to_string(&c).unwrap();
@@ -564,6 +580,7 @@ mod tests {
         let minimal: TrainConfig =
             serde_json::from_str(r#"{"regime": "pretrain", "data": "/d"}"#).unwrap();
         assert_eq!((minimal.epochs, minimal.lr), (10, 3e-4));
+        assert!(!minimal.augment, "augmentation is off unless asked for");
         assert!(minimal.model_config().pretrain);
     }
 

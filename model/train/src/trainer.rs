@@ -33,6 +33,7 @@ use crate::eval::clips::{corruption_transform, run_model};
 use crate::eval::driver::{split_name, train_config_path_for};
 use crate::log::{self, MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
 use crate::plots::draw_run_plots;
+use scenefilter_data::augment::{augment_transform, AugmentConfig};
 use scenefilter_data::carla::{ClipDataset, Split};
 use scenefilter_data::loader::{shuffled_order, ClipLoader, LoaderConfig};
 use scenefilter_net::fast_train::{FastTrainer, TrainClip};
@@ -418,7 +419,18 @@ fn train_loop(
             LoaderConfig {
                 workers: config.workers,
                 prefetch: 2,
-                transform: transform.clone(),
+                // Training clips get the photometric augmentation of this epoch (when on);
+                // validation sees the plain (or corrupted) clips.
+                transform: if config.augment {
+                    Some(augment_transform(
+                        transform.clone(),
+                        AugmentConfig::default(),
+                        config.seed,
+                        epoch as u64,
+                    ))
+                } else {
+                    transform.clone()
+                },
             },
         );
         let mut clips = Vec::with_capacity(clips_per_step);

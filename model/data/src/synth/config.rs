@@ -5,7 +5,7 @@ use image::RgbImage;
 use nalgebra::Isometry3;
 
 use super::route::Manoeuvre;
-use super::style::TownStyle;
+use super::style::{StyleFamily, TownStyle};
 use crate::carla::{self, Intrinsics};
 use crate::npy::NpyDtype;
 use crate::{DepthMap, FlowField};
@@ -23,6 +23,14 @@ pub struct SynthConfig {
     pub flow_dtype: NpyDtype,
     /// Also write `flow_valid_NNN.png`.
     pub write_flow_valid: bool,
+    /// The family of looks ([`StyleFamily::Heldout`]: a test town in a look training never
+    /// draws).
+    pub style: StyleFamily,
+    /// Draw each sequence's camera height, pitch and field of view (`hfov_deg` times
+    /// 0.85-1.12); off: 1.7 m (or the sequence's height), level, `hfov_deg`.
+    pub randomise_camera: bool,
+    /// Camera noise, vignetting and glare (off for tests that warp frames onto each other).
+    pub camera_effects: bool,
 }
 
 impl Default for SynthConfig {
@@ -35,6 +43,9 @@ impl Default for SynthConfig {
             hfov_deg: carla::DEFAULT_HFOV_DEG,
             flow_dtype: NpyDtype::F32,
             write_flow_valid: true,
+            style: StyleFamily::Carla,
+            randomise_camera: true,
+            camera_effects: true,
         }
     }
 }
@@ -69,4 +80,6 @@ pub struct SynthSequence {
     pub style: TownStyle,
     /// What the ego car does at the start of the route.
     pub manoeuvre: Manoeuvre,
+    /// Horizontal field of view of the sequence's camera, degrees.
+    pub hfov_deg: f64,
 }

@@ -1,14 +1,17 @@
-//! One frame from two renderings: the RGB image, class ids and depth of the current pose,
-//! and optical flow from each pixel's 3D point back into the previous one, checked against
-//! the previous depth buffer for occlusions.
+//! One frame from two renderings: the RGB image (shaded with the frame's shadows and lamps,
+//! then the camera effects), class ids and depth of the current pose, and optical flow from
+//! each pixel's 3D point back into the previous one, checked against the previous depth
+//! buffer for occlusions.
 
 use image::{Rgb, RgbImage};
 use nalgebra::Point3;
 
 use super::config::SynthFrame;
+use super::effects;
+use super::light::{lamps_near, ShadowMap};
 use super::render::{frame_geometry, render, Camera, FrameGeometry, Raster, NEAR, SKY};
 use super::scene::Scene;
-use super::shade::{shade, sky_color};
+use super::shade::{shade, sky_color, FrameLight};
 use crate::carla::{Intrinsics, DEPTH_FAR_PLANE_M};
 use crate::palette::ids;
 use crate::{DepthMap, FlowField};
@@ -35,10 +38,21 @@ pub(super) fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
-pub(super) fn finish_frame(scene: &Scene, cur: &Rendered, prev: &Rendered) -> SynthFrame {
+/// Frame `frame` from the renderings of its pose (`cur`) and the previous one (`prev`).
+pub(super) fn finish_frame(
+    scene: &Scene,
+    cur: &Rendered,
+    prev: &Rendered,
+    frame: u32,
+) -> SynthFrame {
     let (w, h) = (cur.raster.w, cur.raster.h);
     let n = w * h;
-    let mut rgb_img = RgbImage::new(w as u32, h as u32);
+    let mut linear = vec![[0f32; 3]; n];
+    let light = FrameLight {
+        shadows: ShadowMap::build(scene, &cur.geo, &cur.camera.pose, w),
+        lamps: lamps_near(scene, &cur.camera.pose),
+        eye: cur.camera.pose.translation.vector,
+    };
     let mut class_ids = vec![0u8; n];
     let mut depth = vec![0f32; n];
     let mut flow = vec![0f32; 2 * n];
@@ -61,7 +75,11 @@ pub(super) fn finish_frame(scene: &Scene, cur: &Rendered, prev: &Rendered) -> Sy
                     None
                 };
                 depth[i] = DEPTH_FAR_PLANE_M;
-                (sky_color(&scene.style, &dir_world), ids::SKY, pv)
+                (
+                    sky_color(&scene.style, &dir_world, scene.noise_seed),
+                    ids::SKY,
+                    pv,
+                )
             } else {
                 let tri = &cur.geo.tris[ti as usize];
                 let mat = &scene.materials[tri.material as usize];
@@ -76,6 +94,7 @@ pub(super) fn finish_frame(scene: &Scene, cur: &Rendered, prev: &Rendered) -> Sy
                 }
                 let sh = shade(
                     scene,
+                    &light,
                     mat,
                     &world,
                     &normal,
@@ -98,7 +117,7 @@ pub(super) fn finish_frame(scene: &Scene, cur: &Rendered, prev: &Rendered) -> Sy
                 };
                 (sh.color, sh.class, pv)
             };
-            rgb_img.put_pixel(px as u32, py as u32, Rgb(color.map(to_u8)));
+            linear[i] = color;
             class_ids[i] = class;
             if let Some((pu, pv, pz)) = prev_uvz {
                 flow[i] = (u - pu) as f32;
@@ -118,6 +137,18 @@ pub(super) fn finish_frame(scene: &Scene, cur: &Rendered, prev: &Rendered) -> Sy
             }
         }
     }
+    effects::apply(
+        &mut linear,
+        w,
+        h,
+        &scene.style,
+        cam,
+        frame,
+        scene.noise_seed,
+    );
+    let rgb_img = RgbImage::from_fn(w as u32, h as u32, |x, y| {
+        Rgb(linear[y as usize * w + x as usize].map(to_u8))
+    });
     SynthFrame {
         rgb: rgb_img,
         class_ids,

@@ -5,8 +5,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::config::{SynthConfig, SynthSequence};
 use super::frame::{finish_frame, render_frame};
+use super::route::CAMERA_HEIGHT;
 use super::scene::Scene;
-use super::style::sequence_style;
+use super::style::{sequence_style_in, steady};
 use crate::carla::{carla_to_rep103, Intrinsics};
 
 pub(super) fn sequence_seed(seed: u64, town: u32, index: u32) -> u64 {
@@ -21,15 +22,27 @@ pub(super) fn sequence_seed(seed: u64, town: u32, index: u32) -> u64 {
 /// Generates sequence `index` of `town` for `seed`.
 pub fn generate_sequence(town: u32, index: u32, seed: u64, cfg: &SynthConfig) -> SynthSequence {
     let mut rng = ChaCha8Rng::seed_from_u64(sequence_seed(seed, town, index));
-    let style = sequence_style(town, &mut rng);
+    let mut style = sequence_style_in(town, cfg.style, &mut rng);
+    if !cfg.camera_effects {
+        steady(&mut style);
+    }
+    if !cfg.randomise_camera {
+        style.camera_height = CAMERA_HEIGHT;
+        style.camera_pitch_deg = 0.0;
+    }
     let scene = Scene::build(&mut rng, style.clone(), cfg);
-    let k = Intrinsics::from_hfov(cfg.width, cfg.height, cfg.hfov_deg);
+    let hfov = if cfg.randomise_camera {
+        cfg.hfov_deg * style.hfov_scale
+    } else {
+        cfg.hfov_deg
+    };
+    let k = Intrinsics::from_hfov(cfg.width, cfg.height, hfov);
     let dt = 1.0 / cfg.fps;
     let mut prev = render_frame(&scene, k, -dt);
     let mut frames = Vec::with_capacity(cfg.frames);
     for t in 0..cfg.frames {
         let cur = render_frame(&scene, k, t as f64 * dt);
-        frames.push(finish_frame(&scene, &cur, &prev));
+        frames.push(finish_frame(&scene, &cur, &prev, t as u32));
         prev = cur;
     }
     // The generator's world and camera body are right-handed REP-103 frames; the same
@@ -46,5 +59,6 @@ pub fn generate_sequence(town: u32, index: u32, seed: u64, cfg: &SynthConfig) ->
         extrinsics_carla,
         style,
         manoeuvre: scene.manoeuvre,
+        hfov_deg: hfov,
     }
 }

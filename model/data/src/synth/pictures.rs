@@ -1,4 +1,5 @@
-//! Pictures of a sequence for a human: the flow colour wheel and a contact sheet.
+//! Pictures of sequences for a human: the flow colour wheel, a contact sheet of a sequence
+//! and a grid of several sequences.
 
 use image::{Rgb, RgbImage};
 
@@ -69,6 +70,50 @@ pub fn contact_sheet(seq: &carla::Sequence, max_frames: usize, tile_width: usize
                     crate::palette::class_color(f.class_ids.as_raw()[i]),
                     [to_u8(dv); 3],
                     flow_color(f.flow.u(sy, sx), f.flow.v(sy, sx), max_flow),
+                ];
+                for (c, px) in tiles.iter().enumerate() {
+                    sheet.put_pixel(
+                        (c * (tw + gap) + x) as u32,
+                        (r * (th + gap) + y) as u32,
+                        Rgb(*px),
+                    );
+                }
+            }
+        }
+    }
+    sheet
+}
+
+/// A picture grid of sequences: one row each, RGB | segmentation (CARLA palette) of the
+/// middle frame, tiles `tile_width` wide.
+pub fn sequence_grid(seqs: &[carla::Sequence], tile_width: usize) -> RgbImage {
+    let tw = tile_width.max(8);
+    let th = seqs
+        .first()
+        .map(|s| {
+            let (h, w) = s.size();
+            (h * tw / w).max(1)
+        })
+        .unwrap_or(1);
+    let gap = 2;
+    let rows = seqs.len().max(1);
+    let mut sheet = RgbImage::from_pixel(
+        (2 * tw + gap) as u32,
+        (rows * th + (rows - 1) * gap) as u32,
+        Rgb([255, 255, 255]),
+    );
+    for (r, seq) in seqs.iter().enumerate() {
+        let Some(f) = seq.frames.get(seq.frames.len() / 2) else {
+            continue;
+        };
+        let (h, w) = seq.size();
+        for y in 0..th {
+            for x in 0..tw {
+                let (sx, sy) = (x * w / tw, (y * h / th).min(h - 1));
+                let id = f.class_ids.as_raw()[sy * w + sx];
+                let tiles = [
+                    f.rgb.get_pixel(sx as u32, sy as u32).0,
+                    crate::palette::class_color(id),
                 ];
                 for (c, px) in tiles.iter().enumerate() {
                     sheet.put_pixel(

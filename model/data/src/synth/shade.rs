@@ -1,15 +1,15 @@
-//! Shading: seeded value noise, the surface textures (road markings, sidewalk slabs,
-//! windows, foliage), sunlight, fog and the sky.
+//! Shading: seeded value noise, light (sky, sun with shadows, street lamps, reflections of
+//! the sky on wet and glazed surfaces), fog and the sky with its clouds and sun. The
+//! textures themselves are [`super::textures`].
 
 use nalgebra::Vector3;
 
-use super::color::rgb;
-use super::mesh::{Material, Tex};
-use super::route::LANE_WIDTH;
+use super::light::ShadowMap;
+use super::mesh::Material;
 use super::scene::Scene;
 use super::style::TownStyle;
+use super::textures::surface;
 use super::towns::TimeOfDay;
-use crate::palette::ids;
 
 // Smooth value noise on a lattice, seeded; deterministic across platforms.
 pub(super) fn hash3(x: i64, y: i64, z: i64, seed: u32) -> f32 {
@@ -49,8 +49,18 @@ pub(super) struct Shaded {
     pub(super) class: u8,
 }
 
+/// What lights a frame: the shadow map, the lamps near the camera, the camera's position.
+pub(super) struct FrameLight {
+    pub(super) shadows: Option<ShadowMap>,
+    pub(super) lamps: Vec<Vector3<f64>>,
+    pub(super) eye: Vector3<f64>,
+}
+
+/// The colour and class of a surface point: its texture ([`surface`]) lit by the sky, the
+/// sun (with shadows) and the street lamps, mirroring the sky where wet or glazed, in fog.
 pub(super) fn shade(
     scene: &Scene,
+    light: &FrameLight,
     m: &Material,
     world: &Vector3<f64>,
     normal: &Vector3<f64>,
@@ -58,115 +68,77 @@ pub(super) fn shade(
     dist: f64,
 ) -> Shaded {
     let st = &scene.style;
-    let seed = scene.noise_seed;
-    let mut color = m.color;
-    let mut class = m.class;
-    let mut k = 1.0f32;
-    match m.tex {
-        Tex::Plain => {}
-        Tex::Road => {
-            let (s, d) = (attr[0] as f64, attr[1] as f64);
-            k = 0.92
-                + 0.1 * noise2(world.x * 1.5, world.y * 1.5, seed)
-                + 0.06 * noise2(world.x * 0.2, world.y * 0.2, seed ^ 7);
-            let lanes = st.lanes_per_side as f64;
-            let half_w = 0.08;
-            let mut line = None;
-            if d.abs() < half_w * 1.01 * if st.yellow_center { 2.5 } else { 1.0 } {
-                if st.yellow_center {
-                    if (d.abs() - 0.12).abs() < half_w {
-                        line = Some(rgb(220, 180, 40));
-                    }
-                } else if (s / 3.0).rem_euclid(2.0) < 1.0 {
-                    line = Some(rgb(230, 230, 225));
-                }
-            }
-            for k_lane in 1..(lanes as usize) {
-                let off = k_lane as f64 * LANE_WIDTH;
-                if (d.abs() - off).abs() < half_w && (s / 3.0).rem_euclid(2.0) < 1.0 {
-                    line = Some(rgb(230, 230, 225));
-                }
-            }
-            if (d.abs() - lanes * LANE_WIDTH).abs() < half_w && st.parking {
-                line = Some(rgb(230, 230, 225));
-            }
-            if let Some(c) = line {
-                color = c;
-                class = ids::ROAD_LINE;
-                k = 0.95 + 0.05 * k;
-            }
-        }
-        Tex::Sidewalk => {
-            let (s, d) = (attr[0] as f64, attr[1] as f64);
-            let grout = 1.0
-                - 0.25
-                    * (1.0
-                        - smooth_band(s.rem_euclid(1.5), 0.06, 1.44, 0.05)
-                            * smooth_band(d.abs().rem_euclid(1.5), 0.06, 1.44, 0.05));
-            k = grout * (0.93 + 0.1 * noise2(world.x * 0.8, world.y * 0.8, seed ^ 3));
-        }
-        Tex::Terrain => {
-            k = 0.75
-                + 0.3 * noise2(world.x * 0.25, world.y * 0.25, seed ^ 11)
-                + 0.15 * noise2(world.x * 1.3, world.y * 1.3, seed ^ 13);
-        }
-        Tex::Building | Tex::Wall | Tex::Fence | Tex::Foliage => {
-            let tangent = Vector3::new(-normal.y, normal.x, 0.0);
-            let along = if tangent.norm() > 0.3 {
-                world.dot(&tangent.normalize())
-            } else {
-                world.x + world.y
-            };
-            match m.tex {
-                Tex::Building if normal.z.abs() < 0.5 => {
-                    let fz = (world.z + 100.0).rem_euclid(3.2);
-                    let fa = along.rem_euclid(3.0);
-                    let win = smooth_band(fz, 1.0, 2.5, 0.1) * smooth_band(fa, 0.7, 2.3, 0.1);
-                    let glass = rgb(60, 75, 95);
-                    color = [0, 1, 2].map(|c| color[c] + (glass[c] - color[c]) * win);
-                    k = 0.95 + 0.08 * noise2(along * 0.7, world.z * 0.7, seed ^ 17);
-                }
-                Tex::Wall => {
-                    let row = ((world.z + 100.0) / 0.25).floor();
-                    let brick = smooth_band((along + row * 0.4).rem_euclid(0.8), 0.03, 0.77, 0.03)
-                        * smooth_band((world.z + 100.0).rem_euclid(0.25), 0.02, 0.23, 0.02);
-                    k = 0.8 + 0.2 * brick;
-                }
-                Tex::Fence => {
-                    k = 0.7 + 0.3 * smooth_band(along.rem_euclid(0.3), 0.04, 0.26, 0.03);
-                }
-                Tex::Foliage => {
-                    k = 0.7 + 0.45 * noise2(along * 1.2, world.z * 1.2, seed ^ 19);
-                }
-                _ => {}
-            }
+    let surf = surface(scene, m, world, normal, attr);
+    let sun = Vector3::new(st.sun_dir[0], st.sun_dir[1], st.sun_dir[2]);
+    let cos = normal.dot(&sun);
+    let mut direct = st.sun * cos.max(0.0) as f32;
+    if direct > 0.0 {
+        if let Some(map) = &light.shadows {
+            direct *= map.lit(world, map.bias(cos));
         }
     }
-    let sun = Vector3::new(st.sun_dir[0], st.sun_dir[1], st.sun_dir[2]);
-    let lambert = normal.dot(&sun).max(0.0) as f32;
-    let light = st.ambient + st.sun * lambert;
-    let fog = 1.0 - (-(dist as f32) / st.fog_distance).exp();
-    let warm = matches!(st.time, TimeOfDay::Sunset | TimeOfDay::Dusk);
-    let sun_tint = if warm {
-        [1.1, 0.9, 0.75]
+    // The sky lights upward faces more than downward ones.
+    let sky = st.ambient * (0.8 + 0.2 * normal.z as f32);
+    let mut lamp = 0.0f32;
+    for l in &light.lamps {
+        let to = l - world;
+        let d2 = to.norm_squared();
+        if d2 < 900.0 {
+            let facing = (normal.dot(&to) / d2.sqrt()).max(0.15) as f32;
+            lamp += st.street_lights * 5.0 * facing / (d2 as f32 + 6.0);
+        }
+    }
+    const LAMP: [f32; 3] = [1.0, 0.78, 0.5];
+    let view = (world - light.eye).normalize();
+    let mirror = if surf.mirror > 0.0 {
+        let r = view - normal * (2.0 * view.dot(normal));
+        let fresnel = 0.35 + 0.65 * (1.0 - view.dot(normal).abs() as f32).powi(3);
+        Some((sky_color(st, &r, scene.noise_seed), surf.mirror * fresnel))
     } else {
-        [1.0, 1.0, 1.0]
+        None
     };
+    let fog = 1.0 - (-(dist as f32) / st.fog_distance).exp();
     let mut out = [0f32; 3];
     for c in 0..3 {
-        let lit = color[c] * k * (st.ambient + (light - st.ambient) * sun_tint[c]);
+        let mut lit = surf.color[c]
+            * (sky * st.ambient_tint[c] + direct * st.sun_tint[c] + lamp * LAMP[c])
+            + surf.emit[c] * st.lit_windows.max(0.0).sqrt();
+        if let Some((r, k)) = mirror {
+            lit += (r[c] - lit) * k.min(1.0);
+        }
         out[c] = lit + (st.fog_color[c] - lit) * fog;
     }
-    Shaded { color: out, class }
+    Shaded {
+        color: out,
+        class: surf.class,
+    }
 }
 
-pub(super) fn sky_color(style: &TownStyle, dir_world: &Vector3<f64>) -> [f32; 3] {
+/// The sky in world direction `dir_world`: a gradient from the horizon to the zenith,
+/// clouds drawn at the style's cover, the sun's glow and disc.
+pub(super) fn sky_color(style: &TownStyle, dir_world: &Vector3<f64>, seed: u32) -> [f32; 3] {
     let d = dir_world.normalize();
     let elev = d.z.max(0.0).sqrt() as f32;
     let sun = Vector3::new(style.sun_dir[0], style.sun_dir[1], style.sun_dir[2]);
-    let glow = (d.dot(&sun).max(0.0) as f32).powi(16) * 0.35;
-    [0, 1, 2].map(|c| {
-        (style.sky_horizon[c] + (style.sky_top[c] - style.sky_horizon[c]) * elev + glow)
-            .clamp(0.0, 1.0)
-    })
+    let cos = d.dot(&sun).max(0.0) as f32;
+    let day = style.time != TimeOfDay::Night;
+    let glow = if day { cos.powi(16) * 0.35 } else { 0.0 };
+    let mut c = [0, 1, 2]
+        .map(|c| style.sky_horizon[c] + (style.sky_top[c] - style.sky_horizon[c]) * elev + glow);
+    if d.z > 0.01 && style.clouds > 0.0 {
+        let (u, v) = (d.x / (d.z + 0.1), d.y / (d.z + 0.1));
+        let n =
+            0.65 * noise2(u * 1.2, v * 1.2, seed ^ 51) + 0.35 * noise2(u * 3.1, v * 3.1, seed ^ 53);
+        let cover = smooth_band(n as f64, 1.05 - style.clouds as f64, 9.0, 0.25);
+        let bright = (style.ambient + 0.6 * style.sun).min(1.1);
+        let cloud = [0.93, 0.93, 0.95].map(|v| v * bright * (0.8 + 0.2 * n));
+        let fade = (d.z as f32 * 6.0).min(1.0);
+        for i in 0..3 {
+            c[i] += (cloud[i] - c[i]) * cover * 0.9 * fade;
+        }
+    }
+    if day && cos > 0.9995 {
+        c = [1.0; 3];
+    }
+    c.map(|v| v.clamp(0.0, 1.0))
 }

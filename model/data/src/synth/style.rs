@@ -1,17 +1,34 @@
 //! The look of a town ([`TownStyle`]): its character ([`super::towns`]) with colours and a
 //! sun drawn from the town's number, and the look of one sequence of it
-//! ([`sequence_style`]), varied as CARLA's weather and time of day vary between recordings.
+//! ([`sequence_style`]), varied as CARLA's weather and time of day vary between recordings
+//! and randomised further (light, weather, textures, camera height, pitch and field of view,
+//! camera effects) so that CARLA's look is one more draw of the distribution. The held-out
+//! family ([`StyleFamily::Heldout`], [`super::heldout`]) keeps a sequence's layout and redraws
+//! its look from palettes, textures and light that training never draws.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::color::{jitter, rgb};
+use super::route::CAMERA_HEIGHT;
 use super::towns::{town_character, TimeOfDay};
 use crate::carla;
+
+/// Which family of looks a sequence is drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum StyleFamily {
+    /// The CARLA-like looks training draws from.
+    #[default]
+    Carla,
+    /// Palettes, textures and light no training sequence draws: a stand-in for a world the
+    /// network never saw ([`super::heldout`]).
+    Heldout,
+}
 
 /// The look and layout of a town.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TownStyle {
+    pub family: StyleFamily,
     pub name: String,
     pub time: TimeOfDay,
     pub weather: &'static str,
@@ -37,6 +54,45 @@ pub struct TownStyle {
     pub curviness: f64,
     pub hill_amplitude: f64,
     pub yellow_center: bool,
+    /// Colour of the sunlight and of the sky's ambient light (multipliers).
+    pub sun_tint: [f32; 3],
+    pub ambient_tint: [f32; 3],
+    /// Cloud cover of the sky, 0..1.
+    pub clouds: f32,
+    /// Wetness of the ground, 0 (dry) to 1 (rain: dark road, puddles mirroring the sky).
+    pub wet: f32,
+    /// Strength of the street lamps' light (0 by day).
+    pub street_lights: f32,
+    /// Share of lit windows (night).
+    pub lit_windows: f32,
+    pub glass: [f32; 3],
+    pub curb: [f32; 3],
+    /// Probability of a tree in a pit at the curb, every 7-14 m.
+    pub street_tree_prob: f64,
+    /// Probability of a hedge or low wall in front of a building.
+    pub front_prob: f64,
+    /// Probability that a plot is a park (trees, bushes, a fence) instead of a building.
+    pub park_prob: f64,
+    /// Mean distance between intersections, metres.
+    pub crossing_spacing: f64,
+    /// Camera height above the road (m), pitch (degrees, down negative) and the factor on
+    /// the configured horizontal field of view.
+    pub camera_height: f64,
+    pub camera_pitch_deg: f64,
+    pub hfov_scale: f64,
+    /// The ego car's bonnet at the bottom of the image, in this colour.
+    pub bonnet: Option<[f32; 3]>,
+    /// Camera effects: exposure gain, noise sigma (0..1 units), vignetting strength, blur
+    /// sigma (pixels at 512 wide), lens glare strength.
+    pub exposure: f32,
+    pub noise: f32,
+    pub vignette: f32,
+    pub blur: f32,
+    pub glare: f32,
+    /// Facade texture family: 0 plaster with framed windows, 1 brick, 2 glass curtain wall.
+    pub facade_kinds: Vec<u8>,
+    /// Seed of the held-out look's textures (0 in the CARLA family).
+    pub texture_seed: u32,
 }
 
 /// The look of a town: fixed character per CARLA town number, varied by a town seed.
@@ -69,6 +125,7 @@ pub fn town_style(town: u32) -> TownStyle {
         }
     };
     TownStyle {
+        family: StyleFamily::Carla,
         name: carla::town_dir_name(town),
         time: t.time,
         weather: t.weather,
@@ -93,6 +150,37 @@ pub fn town_style(town: u32) -> TownStyle {
         curviness: t.curviness,
         hill_amplitude: t.hill_amplitude,
         yellow_center: t.yellow_center,
+        sun_tint: if warm { [1.1, 0.9, 0.75] } else { [1.0; 3] },
+        ambient_tint: [1.0; 3],
+        clouds: if t.weather.contains("Cloudy") || t.weather.contains("Rain") {
+            0.7
+        } else {
+            0.25
+        },
+        wet: if t.weather.contains("Wet") || t.weather.contains("Rain") {
+            0.6
+        } else {
+            0.0
+        },
+        street_lights: if t.time == TimeOfDay::Dusk { 0.5 } else { 0.0 },
+        lit_windows: if t.time == TimeOfDay::Dusk { 0.3 } else { 0.0 },
+        glass: jitter(&mut rng, rgb(70, 85, 100), 0.1),
+        curb: jitter(&mut rng, rgb(150, 150, 145), 0.08),
+        street_tree_prob: (t.tree_prob * 1.1).min(0.85),
+        front_prob: 0.45,
+        park_prob: (0.6 * t.tree_prob * (1.0 - t.building_prob) + 0.08).min(0.5),
+        crossing_spacing: if t.building_prob > 0.6 { 90.0 } else { 160.0 },
+        camera_height: CAMERA_HEIGHT,
+        camera_pitch_deg: 0.0,
+        hfov_scale: 1.0,
+        bonnet: None,
+        exposure: 1.0,
+        noise: 0.0,
+        vignette: 0.0,
+        blur: 0.0,
+        glare: 0.0,
+        facade_kinds: vec![0, 1, 0, 2],
+        texture_seed: 0,
     }
 }
 
@@ -103,6 +191,19 @@ pub(super) fn sun_of(time: TimeOfDay) -> (f64, f32, f32) {
         TimeOfDay::Afternoon => (35.0, 0.6, 0.55),
         TimeOfDay::Sunset => (10.0, 0.75, 0.35),
         TimeOfDay::Dusk => (4.0, 0.35, 0.3),
+        // The moon: faint and bluish (see `sequence_style`).
+        TimeOfDay::Night => (35.0, 0.08, 0.1),
+    }
+}
+
+/// Sky colours (zenith, horizon) and CARLA weather name of a time of day.
+fn sky_of(time: TimeOfDay) -> ([f32; 3], [f32; 3], &'static str) {
+    match time {
+        TimeOfDay::Noon => (rgb(70, 130, 205), rgb(190, 210, 232), "ClearNoon"),
+        TimeOfDay::Afternoon => (rgb(125, 135, 150), rgb(190, 195, 200), "CloudyNoon"),
+        TimeOfDay::Sunset => (rgb(60, 80, 150), rgb(240, 170, 110), "ClearSunset"),
+        TimeOfDay::Dusk => (rgb(40, 50, 100), rgb(210, 140, 120), "ClearSunset"),
+        TimeOfDay::Night => (rgb(8, 10, 22), rgb(40, 38, 50), "ClearNight"),
     }
 }
 
@@ -120,14 +221,10 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
             TimeOfDay::Afternoon,
             TimeOfDay::Sunset,
             TimeOfDay::Dusk,
-        ][rng.random_range(0..4)];
+            TimeOfDay::Night,
+        ][rng.random_range(0..5)];
         if time != st.time {
-            let (top, horizon, weather) = match time {
-                TimeOfDay::Noon => (rgb(70, 130, 205), rgb(190, 210, 232), "ClearNoon"),
-                TimeOfDay::Afternoon => (rgb(125, 135, 150), rgb(190, 195, 200), "CloudyNoon"),
-                TimeOfDay::Sunset => (rgb(60, 80, 150), rgb(240, 170, 110), "ClearSunset"),
-                TimeOfDay::Dusk => (rgb(40, 50, 100), rgb(210, 140, 120), "ClearSunset"),
-            };
+            let (top, horizon, weather) = sky_of(time);
             let warm = |t: TimeOfDay| matches!(t, TimeOfDay::Sunset | TimeOfDay::Dusk);
             // Undo or apply the warm tint that town_style bakes into the ground colours.
             let tint: [f32; 3] = match (warm(st.time), warm(time)) {
@@ -145,6 +242,11 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
             let (_, sun, ambient) = sun_of(time);
             st.sun = sun;
             st.ambient = ambient;
+            st.sun_tint = if warm(time) {
+                [1.1, 0.9, 0.75]
+            } else {
+                [1.0; 3]
+            };
         }
     }
     let (elev, _, _) = sun_of(st.time);
@@ -170,5 +272,89 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
     for c in st.buildings.iter_mut() {
         *c = jitter(rng, *c, 0.12);
     }
+    randomise(&mut st, rng);
     st
+}
+
+/// The look of one sequence in `family`: [`sequence_style`] (which draws the layout's share
+/// of `rng` the same way in both families), then, for the held-out family, its look redrawn
+/// from a generator of its own ([`super::heldout::heldout_look`]).
+pub fn sequence_style_in(town: u32, family: StyleFamily, rng: &mut ChaCha8Rng) -> TownStyle {
+    let mut st = sequence_style(town, rng);
+    let look_seed: u64 = rng.random();
+    if family == StyleFamily::Heldout {
+        super::heldout::heldout_look(&mut st, &mut ChaCha8Rng::seed_from_u64(look_seed));
+    }
+    st
+}
+
+/// Domain randomisation beyond CARLA's weathers: light colour, clouds, rain, night lights,
+/// facade textures, vegetation density, the camera's mounting and optics, camera effects.
+fn randomise(st: &mut TownStyle, rng: &mut ChaCha8Rng) {
+    let warmth = rng.random_range(-0.08f32..0.08);
+    st.sun_tint = [
+        st.sun_tint[0] * (1.0 + warmth),
+        st.sun_tint[1],
+        st.sun_tint[2] * (1.0 - warmth),
+    ];
+    st.ambient_tint = [1.0 - 0.5 * warmth, 1.0, 1.0 + 0.5 * warmth];
+    st.clouds = (st.clouds + rng.random_range(-0.3f32..0.4)).clamp(0.0, 1.0);
+    if rng.random_bool(0.2) {
+        // Rain: wet road, overcast light, nearer fog.
+        st.wet = rng.random_range(0.5..1.0);
+        st.clouds = st.clouds.max(0.7);
+        st.sun *= 0.45;
+        st.ambient *= 1.1;
+        st.fog_distance = st.fog_distance.min(rng.random_range(200.0..500.0));
+        st.weather = "WetCloudyNoon";
+    } else if rng.random_bool(0.15) {
+        st.wet = rng.random_range(0.2..0.6);
+    }
+    if rng.random_bool(0.08) {
+        st.fog_distance = rng.random_range(60.0..150.0);
+    }
+    if st.time == TimeOfDay::Night {
+        st.sun_tint = [0.7, 0.8, 1.1];
+        st.fog_color = st.sky_horizon;
+        st.street_lights = rng.random_range(0.8..1.2);
+        st.lit_windows = rng.random_range(0.2..0.5);
+    } else if st.time == TimeOfDay::Dusk {
+        st.street_lights = rng.random_range(0.3..0.7);
+        st.lit_windows = rng.random_range(0.1..0.3);
+    }
+    st.glass = jitter(rng, st.glass, 0.15);
+    st.curb = jitter(rng, st.curb, 0.08);
+    st.facade_kinds = (0..4).map(|_| rng.random_range(0..3)).collect();
+    st.street_tree_prob = (st.street_tree_prob * rng.random_range(0.7..1.3)).clamp(0.1, 0.9);
+    st.front_prob = rng.random_range(0.25..0.7);
+    st.park_prob = (st.park_prob * rng.random_range(0.6..1.5)).min(0.5);
+    st.camera_height = rng.random_range(1.4..2.4);
+    st.camera_pitch_deg = rng.random_range(-6.0..2.0);
+    st.hfov_scale = rng.random_range(0.85..1.12);
+    st.bonnet = rng
+        .random_bool(0.35)
+        .then(|| jitter(rng, rgb(40, 60, 120), 0.5));
+    st.exposure = rng.random_range(0.85..1.2);
+    st.noise = if rng.random_bool(0.5) {
+        rng.random_range(0.0..0.02)
+    } else {
+        0.0
+    };
+    st.vignette = rng.random_range(0.0..0.35);
+    st.blur = if rng.random_bool(0.3) {
+        rng.random_range(0.3..1.0)
+    } else {
+        0.0
+    };
+    st.glare = rng.random_range(0.0..0.6);
+}
+
+/// Turns off what changes a pixel's colour between frames although its surface stays
+/// (camera noise, vignetting, glare, the view-dependent mirror of a wet road), for tests
+/// that warp one frame onto the next.
+pub(super) fn steady(st: &mut TownStyle) {
+    st.wet = 0.0;
+    st.noise = 0.0;
+    st.vignette = 0.0;
+    st.glare = 0.0;
 }

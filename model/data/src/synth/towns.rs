@@ -8,13 +8,14 @@ use rand_chacha::ChaCha8Rng;
 use super::color::rgb;
 
 /// Time of day of a town.
-/// Time of day of a town.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TimeOfDay {
     Noon,
     Afternoon,
     Sunset,
     Dusk,
+    /// Night: a faint moon, lit street lamps and windows.
+    Night,
 }
 
 /// What distinguishes a town before [`town_style`](super::style::town_style) draws its colours

@@ -95,7 +95,7 @@ pub fn write_sequence(
                 k.matrix().transpose().iter().copied().collect(),
             )),
         ),
-        (Value::Str("fov".into()), Value::Float(cfg.hfov_deg)),
+        (Value::Str("fov".into()), Value::Float(seq.hfov_deg)),
         (Value::Str("fps".into()), Value::Float(cfg.fps)),
         (
             Value::Str("town".into()),

@@ -3,9 +3,15 @@
 //!
 //! ```text
 //! synth --out DIR [--towns 1,2,10] [--sequences N] [--frames F] [--seed S] [--height H --width W]
+//!       [--style carla|heldout] [--fixed-camera]
 //! synth --contact-sheet SHEET.png --sequence DIR/Town03/seq_0000 [--max-frames 6] [--tile-width 256]
-//! synth --stats ROOT        # rotation per step and turning share per split, any CARLA-layout root
+//! synth --grid GRID.png --out DIR ...  # RGB | segmentation of the middle frame of each sequence
+//! synth --stats ROOT        # rotation per step per split and class shares beside CARLA's
 //! ```
+//!
+//! `--style heldout` renders the same layouts (same seed, town, sequence) in the held-out
+//! look: palettes, textures and light no `carla`-style sequence draws (a test town for "a
+//! world the network never saw"; `scenefilter_data::synth` module `heldout`).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -54,10 +60,27 @@ struct Args {
     max_frames: usize,
     #[arg(long, default_value_t = 256)]
     tile_width: usize,
-    /// Print how much the camera turns, per split, in the dataset under this root (after
-    /// generating, when `--out` is given too).
+    /// Print how much the camera turns, per split, and the class shares beside CARLA's, of
+    /// the dataset under this root (after generating, when `--out` is given too).
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// The family of looks: `carla` (training's, randomised per sequence) or `heldout`
+    /// (palettes, textures and light training never draws, for a test town).
+    #[arg(long, value_enum, default_value_t = Style::Carla)]
+    style: Style,
+    /// Keep the camera at 1.7 m, level, at the CARLA field of view (no per-sequence draw).
+    #[arg(long)]
+    fixed_camera: bool,
+    /// Write a picture grid (RGB | segmentation of each generated sequence's middle frame,
+    /// at most 12 sequences) to this PNG.
+    #[arg(long)]
+    grid: Option<PathBuf>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Style {
+    Carla,
+    Heldout,
 }
 
 /// Prints, per split, how much the camera of the sequences under `root` turns.
@@ -91,6 +114,14 @@ fn print_rotation_stats(root: &std::path::Path) -> Result<()> {
             s.mean_speed
         );
     }
+    let shares = synth::ClassShares::of_dataset(root, &carla::all_towns())
+        .with_context(|| format!("reading the segmentation under {}", root.display()))?;
+    println!(
+        "\nclass shares of {} pixels under {}:\n\n{}",
+        shares.total(),
+        root.display(),
+        shares.table()
+    );
     Ok(())
 }
 
@@ -117,6 +148,11 @@ fn main() -> Result<()> {
             } else {
                 NpyDtype::F32
             },
+            style: match args.style {
+                Style::Carla => synth::StyleFamily::Carla,
+                Style::Heldout => synth::StyleFamily::Heldout,
+            },
+            randomise_camera: !args.fixed_camera,
             ..SynthConfig::default()
         };
         let total = towns.len() * args.sequences as usize;
@@ -143,6 +179,24 @@ fn main() -> Result<()> {
             (dirs.len() * args.frames) as f64 / secs,
             out.display()
         );
+        if let Some(grid) = &args.grid {
+            let seqs = dirs
+                .iter()
+                .take(12)
+                .map(|d| {
+                    carla::read_sequence(d, None)
+                        .with_context(|| format!("reading {}", d.display()))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            synth::sequence_grid(&seqs, 384)
+                .save(grid)
+                .with_context(|| format!("writing {}", grid.display()))?;
+            println!(
+                "picture grid of {} sequences written to {}",
+                seqs.len(),
+                grid.display()
+            );
+        }
         first_dir = dirs.into_iter().next();
     }
     if let Some(root) = &args.stats {
