@@ -66,8 +66,8 @@ fn glare(img: &mut [[f32; 3]], w: usize, h: usize, st: &TownStyle, cam: &Camera)
             let streak = (-(dy.abs() / (scale * 0.05))).exp() * (-r * 0.3).exp() * 0.25;
             let g = st.glare * (halo + streak);
             let p = &mut img[y * w + x];
-            for c in 0..3 {
-                p[c] += g * st.sun_tint[c].min(1.2);
+            for (v, tint) in p.iter_mut().zip(st.sun_tint) {
+                *v += g * tint.min(1.2);
             }
         }
     }
