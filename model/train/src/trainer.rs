@@ -34,6 +34,7 @@ use crate::eval::driver::{split_name, train_config_path_for};
 use crate::flow_source::with_estimated_flow;
 use crate::log::{self, MetricsRow, StepRow, SPLIT_TRAIN, SPLIT_VALIDATION};
 use crate::plots::{draw_evaluation_plot, draw_run_plots, draw_step_plot};
+use scenefilter_data::augment::{augment_transform, AugmentConfig};
 use scenefilter_data::carla::{ClipDataset, Split};
 use scenefilter_data::loader::{shuffled_order, ClipLoader, LoaderConfig};
 use scenefilter_net::fast_train::{FastTrainer, TrainClip};
@@ -488,7 +489,18 @@ fn train_loop(
             LoaderConfig {
                 workers: config.workers,
                 prefetch: 2,
-                transform: transform.clone(),
+                // Training clips get the photometric augmentation of this epoch (when on);
+                // validation sees the plain (or corrupted) clips.
+                transform: if config.augment {
+                    Some(augment_transform(
+                        transform.clone(),
+                        AugmentConfig::default(),
+                        config.seed,
+                        epoch as u64,
+                    ))
+                } else {
+                    transform.clone()
+                },
             },
         );
         let mut clips = Vec::with_capacity(clips_per_step);
