@@ -16,6 +16,7 @@ pub mod viz;
 pub mod diagnostics;
 pub mod ground_truth;
 pub mod live;
+pub mod lock;
 pub mod offline;
 pub mod outputs;
 pub mod params;

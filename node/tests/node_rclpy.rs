@@ -136,8 +136,10 @@ fn use_sim_time_follows_bag_replay_clock() {
         .stdout(Stdio::null());
     let replay = Proc::spawn("bag_replay", replay);
     // The bag: 1_700_000_000 s plus 0.4 s of messages (tests/fixtures/bags/mcap).
+    // The playback clock runs on between the last message of a pass and the loop's restart,
+    // so a /clock tick may land just past the last message: allow 100 ms (4 ticks at 40 Hz).
     let first = 1_700_000_000_000_000_000u64;
-    let last = first + 400_000_000;
+    let last = first + 400_000_000 + 100_000_000;
     let summary = peer(DOMAIN, "sim_time", &[first.to_string(), last.to_string()]);
     drop(replay);
     stop(node);

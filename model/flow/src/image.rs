@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::{Flow, FlowError};
+use crate::field::{Flow, FlowError};
 
 /// A grey image, row-major, values in 0..255.
 #[derive(Debug, Clone, PartialEq)]

@@ -38,4 +38,4 @@ make_set train \
     "--towns 1,3,4,5,6,7 --sequences 80 --seed 2026" \
     "--towns 2 --sequences 12 --seed 2026"
 make_set test_in_style "--towns 10 --sequences 12 --seed 7777"
-make_set test_heldout "--towns 10 --sequences 12 --seed 7778 --style heldout"
+make_set test_heldout "--towns 10 --sequences 12 --seed 7777 --style heldout"

@@ -8,8 +8,9 @@ use std::time::Duration;
 use anyhow::Context as _;
 use scenefilter_msgs::sensor_msgs::Image;
 
-use super::{lock, Shared};
+use super::shared::Shared;
 use crate::ground_truth::LiveTruth;
+use crate::lock::lock;
 use crate::outputs::{self, Frames, OutputSet, When, OUTPUTS};
 use crate::params::NodeParams;
 use crate::pipeline::{FrameOutput, Pipeline, WarnLimiter};

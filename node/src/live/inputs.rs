@@ -6,11 +6,13 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use ros2_client::{MessageTypeName, Name, Node, QosProfile, Subscription};
+use ros2_client::{MessageTypeName, Node, Subscription};
 use scenefilter_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use serde::{Deserialize, Serialize};
 
-use super::{lock, Shared};
+use super::shared::Shared;
+use super::topics::topic;
+use crate::lock::lock;
 use crate::params::qos_overrides::Role;
 use crate::params::{CommandLine, ImageTransport, NodeParams};
 use crate::pipeline::WarnLimiter;
@@ -21,23 +23,6 @@ use crate::ros_context::type_name;
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Empty {
     pub structure_needs_at_least_one_member: u8,
-}
-
-/// Creates topic `name` (resolved and remapped as the command line says).
-pub(super) fn topic(
-    node: &mut Node,
-    cl: &CommandLine,
-    name: &str,
-    type_name: MessageTypeName,
-    q: &QosProfile,
-) -> anyhow::Result<(rustdds::Topic, String)> {
-    let resolved = cl.resolve_topic(name);
-    let ros_name = Name::parse(&resolved)
-        .map_err(|e| anyhow::anyhow!("topic `{resolved}` (from `{name}`): {e:?}"))?;
-    let t = node
-        .create_topic(&ros_name, type_name, q)
-        .map_err(|e| anyhow::anyhow!("topic `{resolved}`: {e:?}"))?;
-    Ok((t, resolved))
 }
 
 /// The resolved topics of the camera (on its transport's topic), flow, camera_info and

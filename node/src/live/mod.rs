@@ -21,15 +21,16 @@ mod inputs;
 mod lifecycle;
 mod managed;
 mod param_services;
+mod shared;
 mod sink;
+mod topics;
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ros2_client::{Node, ParameterValue};
 use scenefilter_msgs::builtin_interfaces::Time;
-use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 
 use crate::diagnostics::{Diagnostics, Sources};
 use crate::ground_truth::LiveTruth;
@@ -40,13 +41,15 @@ use crate::pipeline::{load_model, Pipeline, PipelineConfig, PipelineCounters};
 use crate::qos::Qos;
 use crate::ros_context::{start_node, RosEnv};
 use crate::slot::LatestSlot;
-use crate::sync::{Paired, SyncConfig, Synchronizer};
+use crate::sync::{SyncConfig, Synchronizer};
 
+use crate::lock::lock;
 pub use inputs::Empty;
 use inputs::Inputs;
 use lifecycle::Work;
 use managed::LifecycleServices;
 use param_services::LiveParams;
+use shared::Shared;
 use sink::{Audience, DdsSink};
 
 /// The sync settings from the runtime parameters.
@@ -58,29 +61,6 @@ pub fn sync_config(rt: &RuntimeParams) -> SyncConfig {
         reorder_window: Duration::from_secs_f64(rt.reorder_window),
         flow_source: rt.flow_source,
     }
-}
-
-/// State shared between the tokio side and the inference thread.
-struct Shared {
-    slot: LatestSlot<Paired<Image, Image>>,
-    sync: Mutex<Synchronizer<Image, Image>>,
-    diagnostics: Mutex<Diagnostics>,
-    /// The pipeline's counters as of its last frame.
-    counters: Mutex<PipelineCounters>,
-    /// Messages the receive side could not deserialise, by cause.
-    receive_rejects: Mutex<std::collections::BTreeMap<&'static str, u64>>,
-    audience: Audience,
-    sink: DdsSink,
-    unsubscribed_skips: AtomicU64,
-    unread_state_skips: AtomicU64,
-    live: Arc<LiveParams>,
-    reset: Arc<AtomicBool>,
-    /// The latest `camera_info`: the intrinsics of the Rerun pinhole.
-    camera_info: Mutex<Option<CameraInfo>>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Runs the node until SIGINT or SIGTERM: configured and active from the start, or, when

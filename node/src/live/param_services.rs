@@ -50,7 +50,7 @@ impl LiveParams {
 
     /// The runtime parameters as of the last accepted change.
     pub(super) fn runtime(&self) -> RuntimeParams {
-        super::lock(&self.runtime).clone()
+        crate::lock::lock(&self.runtime).clone()
     }
 }
 
@@ -73,7 +73,7 @@ pub(super) fn node_options(initial: &ParamSet, live: Arc<LiveParams>) -> NodeOpt
             return Ok(());
         }
         let value = from_ros_value(value).ok_or_else(|| format!("`{name}`: unsupported type"))?;
-        let mut set = super::lock(&live.set);
+        let mut set = crate::lock::lock(&live.set);
         let mut candidate = set.clone();
         candidate.set(name, value).map_err(|e| e.to_string())?;
         if candidate == *set {
@@ -86,7 +86,7 @@ pub(super) fn node_options(initial: &ParamSet, live: Arc<LiveParams>) -> NodeOpt
         }
         let runtime = RuntimeParams::from_set(&candidate).map_err(|e| e.to_string())?;
         *set = candidate;
-        *super::lock(&live.runtime) = runtime;
+        *crate::lock::lock(&live.runtime) = runtime;
         live.generation.fetch_add(1, Ordering::AcqRel);
         tracing::info!("parameter `{name}` changed");
         Ok(())

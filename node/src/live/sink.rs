@@ -12,7 +12,7 @@ use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::tf2_msgs::TFMessage;
 
-use super::inputs::topic;
+use super::topics::topic;
 use crate::outputs::{Kind, Output, OutputMessage, OutputSet, Sink, OUTPUTS};
 use crate::params::qos_overrides::Role;
 use crate::params::{CommandLine, NodeParams};

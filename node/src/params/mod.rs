@@ -16,6 +16,7 @@
 
 pub mod command_line;
 pub mod names;
+pub mod qos_names;
 pub mod qos_overrides;
 pub mod typed;
 pub mod value;

@@ -198,7 +198,7 @@ pub struct NodeParams {
     pub input_reliable: bool,
     pub input_qos_depth: usize,
     /// `qos_overrides./TOPIC.publisher|subscription.POLICY`, by resolved topic.
-    pub qos_overrides: super::QosOverrides,
+    pub qos_overrides: super::qos_overrides::QosOverrides,
     pub runtime: RuntimeParams,
     pub output_size: OutputSize,
     pub use_sim_time: bool,
@@ -406,7 +406,7 @@ impl NodeParams {
             state_qos_depth: positive_int(p, "state_qos_depth", 1000)?,
             input_reliable: qos_reliable(p, "input_qos")?,
             input_qos_depth: positive_int(p, "input_qos_depth", 1000)?,
-            qos_overrides: super::QosOverrides::from_set(p)?,
+            qos_overrides: super::qos_overrides::QosOverrides::from_set(p)?,
             runtime,
             output_size: match p.str("output_size").as_str() {
                 "model" => OutputSize::Model,

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use super::qos_overrides::{self, default_value};
+use super::qos_names::{parse_name, Policy};
 
 /// A parameter value, typed as ROS 2 types them.
 #[derive(Debug, Clone, PartialEq)]
@@ -191,7 +191,10 @@ impl ParamSet {
     /// A `qos_overrides.` name is declared at its first setting (its topics are the
     /// user's).
     pub fn set(&mut self, name: &str, value: ParamValue) -> Result<(), ParamError> {
-        let declared = qos_overrides::parse_name(name).map(|(_, _, p)| default_value(p));
+        let declared = parse_name(name).map(|(_, _, policy)| match policy {
+            Policy::Depth => ParamValue::Int(0),
+            _ => ParamValue::Str(String::new()),
+        });
         let current = self
             .values
             .get(name)

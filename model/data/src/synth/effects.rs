@@ -4,8 +4,8 @@
 
 use nalgebra::Vector3;
 
+use super::noise::hash3;
 use super::render::Camera;
-use super::shade::hash3;
 use super::style::TownStyle;
 
 /// Applies the style's camera effects to `img` (`w` x `h`) of frame `frame`.

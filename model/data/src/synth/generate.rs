@@ -5,9 +5,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::config::{SynthConfig, SynthSequence};
 use super::frame::{finish_frame, render_frame};
-use super::route::CAMERA_HEIGHT;
+use super::heldout::sequence_style_in;
 use super::scene::Scene;
-use super::style::{sequence_style_in, steady};
+use super::style::{steady, CAMERA_HEIGHT};
 use crate::carla::{carla_to_rep103, Intrinsics};
 
 pub(super) fn sequence_seed(seed: u64, town: u32, index: u32) -> u64 {

@@ -12,12 +12,24 @@
 //! - light: a violet-grey or green-yellow sky and a cool or magenta light tint (training
 //!   draws neutral to warm), noon or afternoon only.
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::color::{jitter, rgb};
-use super::style::{StyleFamily, TownStyle};
+use super::style::{sequence_style, StyleFamily, TownStyle};
 use super::towns::TimeOfDay;
+
+/// The look of one sequence in `family`: [`sequence_style`] (which draws the layout's share
+/// of `rng` the same way in both families), then, for the held-out family, its look redrawn
+/// from a generator of its own ([`heldout_look`]).
+pub fn sequence_style_in(town: u32, family: StyleFamily, rng: &mut ChaCha8Rng) -> TownStyle {
+    let mut st = sequence_style(town, rng);
+    let look_seed: u64 = rng.random();
+    if family == StyleFamily::Heldout {
+        heldout_look(&mut st, &mut ChaCha8Rng::seed_from_u64(look_seed));
+    }
+    st
+}
 
 /// Redraws the look of `st` (colours, textures, light) in the held-out family.
 pub(super) fn heldout_look(st: &mut TownStyle, rng: &mut ChaCha8Rng) {

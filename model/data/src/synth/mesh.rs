@@ -190,7 +190,7 @@ impl Mesh {
             .map(|(i, p)| {
                 let n = Vector3::new(p[0], p[1], p[2]).normalize();
                 let k =
-                    1.0 + rough * (2.0 * super::shade::hash3(i as i64, 0, 7, seed) as f64 - 1.0);
+                    1.0 + rough * (2.0 * super::noise::hash3(i as i64, 0, 7, seed) as f64 - 1.0);
                 // The icosahedron's z axis is its y here: canopies are wider than tall.
                 c + Vector3::new(n.x * rx, n.z * rx, n.y * rz) * k
             })

@@ -12,7 +12,6 @@ pub(super) const PARKING_WIDTH: f64 = 2.3;
 pub(super) const SIDEWALK_WIDTH: f64 = 3.0;
 pub(super) const ROAD_LIFT: f64 = 0.04;
 pub(super) const CURB_HEIGHT: f64 = 0.15;
-pub(super) const CAMERA_HEIGHT: f64 = 1.7;
 pub(super) const ROUTE_STEP: f64 = 1.0;
 
 /// What the ego car does in the first metres of its route, where a 20-frame sequence is.

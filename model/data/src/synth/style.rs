@@ -3,16 +3,17 @@
 //! ([`sequence_style`]), varied as CARLA's weather and time of day vary between recordings
 //! and randomised further (light, weather, textures, camera height, pitch and field of view,
 //! camera effects) so that CARLA's look is one more draw of the distribution. The held-out
-//! family ([`StyleFamily::Heldout`], [`super::heldout`]) keeps a sequence's layout and redraws
+//! family ([`StyleFamily::Heldout`], module `heldout`) keeps a sequence's layout and redraws
 //! its look from palettes, textures and light that training never draws.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::color::{jitter, rgb};
-use super::route::CAMERA_HEIGHT;
 use super::towns::{town_character, TimeOfDay};
 use crate::carla;
+
+pub(super) const CAMERA_HEIGHT: f64 = 1.7;
 
 /// Which family of looks a sequence is drawn from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -21,7 +22,7 @@ pub enum StyleFamily {
     #[default]
     Carla,
     /// Palettes, textures and light no training sequence draws: a stand-in for a world the
-    /// network never saw ([`super::heldout`]).
+    /// network never saw (module `heldout`).
     Heldout,
 }
 
@@ -273,18 +274,6 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
         *c = jitter(rng, *c, 0.12);
     }
     randomise(&mut st, rng);
-    st
-}
-
-/// The look of one sequence in `family`: [`sequence_style`] (which draws the layout's share
-/// of `rng` the same way in both families), then, for the held-out family, its look redrawn
-/// from a generator of its own ([`super::heldout::heldout_look`]).
-pub fn sequence_style_in(town: u32, family: StyleFamily, rng: &mut ChaCha8Rng) -> TownStyle {
-    let mut st = sequence_style(town, rng);
-    let look_seed: u64 = rng.random();
-    if family == StyleFamily::Heldout {
-        super::heldout::heldout_look(&mut st, &mut ChaCha8Rng::seed_from_u64(look_seed));
-    }
     st
 }
 

@@ -9,9 +9,9 @@ use nalgebra::Vector3;
 
 use super::color::rgb;
 use super::mesh::{Material, Tex};
+use super::noise::{hash3, noise2, smooth_band};
 use super::route::LANE_WIDTH;
 use super::scene::{Scene, SIDE_HALF};
-use super::shade::{hash3, noise2, smooth_band};
 use crate::palette::ids;
 
 /// A surface point before light.

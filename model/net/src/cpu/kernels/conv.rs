@@ -13,16 +13,9 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::{sgemm, winograd, SendPtr};
-
-/// Activation applied after a conv's bias.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Act {
-    /// None.
-    Identity,
-    /// max(x, 0).
-    Relu,
-}
+use super::act::Act;
+use super::matmul::{sgemm, SendPtr};
+use super::winograd;
 
 /// A convolution with square kernel 1 or 3, weights `[cout, cin*k*k]`. Build it with
 /// [`Conv::new`], which prepares the Winograd filters.

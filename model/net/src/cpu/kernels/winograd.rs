@@ -7,7 +7,8 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::{multiversion, sgemm, Act, SendPtr};
+use super::act::Act;
+use super::matmul::{multiversion, sgemm, SendPtr};
 
 /// Floats of transformed input per Winograd band (`16 * cin * tiles`): 1 MiB, so the input
 /// transform, its 16 GEMMs and the output transform stay within L2.
