@@ -240,6 +240,9 @@ pub fn draw_run_plots(rows: &[MetricsRow], dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
+/// Reads one loss of a step.
+type LossOf = fn(&StepRow) -> f32;
+
 /// Steps averaged in each point of [`draw_step_plot`].
 pub const STEP_PLOT_WINDOW: usize = 50;
 
@@ -255,7 +258,7 @@ pub fn draw_step_plot(steps: &[StepRow], path: &Path) -> Result<()> {
             hours
         })
         .collect();
-    let losses: [(&str, fn(&StepRow) -> f32); 4] = [
+    let losses: [(&str, LossOf); 4] = [
         ("total", |r| r.losses.total),
         ("segmentation", |r| r.losses.segmentation),
         ("depth", |r| r.losses.depth),
