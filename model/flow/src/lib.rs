@@ -150,10 +150,11 @@ impl DisFlow {
             };
             let guess = init_d.as_ref().map(|f| f.resample_to(i0.width, i0.height));
             let (gx, gy) = i0.gradients();
+            let i1_padded = patch::Padded::new(i1, cfg.patch_size + 16);
             let patches = patch::inverse_search(
                 &patch::Images {
                     i0,
-                    i1,
+                    i1: &i1_padded,
                     gx: &gx,
                     gy: &gy,
                 },
@@ -161,7 +162,7 @@ impl DisFlow {
                 guess.as_ref(),
                 cfg,
             );
-            let mut dense = patch::densify(i0, i1, &patches);
+            let mut dense = patch::densify(i0, &i1_padded, &patches);
             variational::refine(i0, i1, &mut dense, &cfg.refine);
             d = Some(dense);
         }

@@ -2,6 +2,11 @@
 //! frame finds its displacement into the previous frame by inverse-compositional
 //! Gauss-Newton on a mean-normalised SSD, which tolerates a brightness change between the
 //! frames) and the densification (each pixel a weighted mean of the patches covering it).
+//!
+//! The cost is in sampling the previous frame under a displaced patch. A patch moves by one
+//! displacement, so its bilinear weights are the same for every pixel: the interior of the
+//! frame is sampled row by row with those weights (the loop vectorises), and only a patch
+//! reaching past the border is sampled pixel by pixel with clamping.
 
 use rayon::prelude::*;
 
@@ -12,9 +17,43 @@ use crate::DisConfig;
 /// one, and `i0`'s gradients.
 pub struct Images<'a> {
     pub i0: &'a Gray,
-    pub i1: &'a Gray,
+    pub i1: &'a Padded,
     pub gx: &'a [f32],
     pub gy: &'a [f32],
+}
+
+/// The previous frame with a border of `pad` replicated pixels, so that a patch displaced
+/// a little past the edge still takes the fast path: sampling it at (x + pad, y + pad)
+/// equals sampling the frame at (x, y) with coordinates clamped, anywhere.
+pub struct Padded {
+    img: Gray,
+    pad: usize,
+}
+
+impl Padded {
+    pub fn new(frame: &Gray, pad: usize) -> Padded {
+        let (w, h) = (frame.width, frame.height);
+        let pw = w + 2 * pad;
+        let mut data = vec![0f32; pw * (h + 2 * pad)];
+        data.par_chunks_mut(pw).enumerate().for_each(|(y, row)| {
+            let src = &frame.data[y.saturating_sub(pad).min(h - 1) * w..][..w];
+            row[..pad].fill(src[0]);
+            row[pad..pad + w].copy_from_slice(src);
+            row[pad + w..].fill(src[w - 1]);
+        });
+        let img = Gray {
+            width: pw,
+            height: h + 2 * pad,
+            data,
+        };
+        Padded { img, pad }
+    }
+
+    /// Where pixel (x, y) of the frame displaced by `d` is in the padded image.
+    fn at(&self, x: usize, y: usize, d: (f32, f32)) -> (f32, f32) {
+        let p = self.pad as f32;
+        (x as f32 + p + d.0, y as f32 + p + d.1)
+    }
 }
 
 /// Patch displacements on a grid: patch (i, j) covers rows `ys[i]..ys[i]+size`, columns
@@ -39,8 +78,10 @@ fn positions(len: usize, size: usize, stride: usize) -> Vec<usize> {
     v
 }
 
-/// One patch's template, centred gradients and inverse Hessian.
+/// One patch: its origin, template, centred gradients and inverse Hessian.
 struct Template {
+    x0: usize,
+    y0: usize,
     t: Vec<f32>,
     cgx: Vec<f32>,
     cgy: Vec<f32>,
@@ -79,89 +120,257 @@ fn template(im: &Images, x0: usize, y0: usize, size: usize) -> Template {
     let (hxx, hyy) = (hxx + damp, hyy + damp);
     let det = hxx * hyy - hxy * hxy;
     let hinv = (det > 1e-6).then(|| (hyy / det, -hxy / det, hxx / det));
-    Template { t, cgx, cgy, hinv }
+    Template {
+        x0,
+        y0,
+        t,
+        cgx,
+        cgy,
+        hinv,
+    }
 }
 
-/// Mean-normalised residuals of the patch at (x0, y0) displaced by `d` into `i1`, and
-/// their SSD.
-fn residuals(
-    im: &Images,
+/// Where the patch displaced by `d` lies in padded `i1`: its top-left pixel and the bilinear
+/// weights, when it and its right and bottom neighbours are inside the frame.
+fn interior(
+    i1: &Padded,
     tpl: &Template,
-    x0: usize,
-    y0: usize,
     size: usize,
     d: (f32, f32),
-    r: &mut [f32],
-) -> f32 {
-    let mut k = 0;
-    let mut sum = 0f32;
-    for y in y0..y0 + size {
-        let sy = y as f32 + d.1;
-        for x in x0..x0 + size {
-            let e = im.i1.sample(x as f32 + d.0, sy) - tpl.t[k];
-            r[k] = e;
-            sum += e;
-            k += 1;
-        }
+) -> Option<(usize, usize, f32, f32)> {
+    let (sx, sy) = i1.at(tpl.x0, tpl.y0, d);
+    // False for a NaN displacement too: it takes the clamped path.
+    if !(sx >= 0.0 && sy >= 0.0) {
+        return None;
     }
-    let mean = sum / r.len() as f32;
-    let mut ssd = 0f32;
-    for e in r.iter_mut() {
-        *e -= mean;
-        ssd += *e * *e;
-    }
-    ssd
+    // Non-negative: truncation is the floor.
+    let (ix, iy) = (sx as usize, sy as usize);
+    (ix + size < i1.img.width && iy + size < i1.img.height)
+        .then(|| (ix, iy, sx - ix as f32, sy - iy as f32))
 }
 
-/// Gauss-Newton from the best of the candidates; the best displacement seen. With
-/// `keep_first`, a first candidate that stays the best is returned as it is (a propagation
-/// pass: the patch has converged there already).
-fn search_patch(
-    im: &Images,
-    (x0, y0): (usize, usize),
-    size: usize,
-    candidates: &[(f32, f32)],
-    iterations: usize,
-    keep_first: bool,
-) -> (f32, f32) {
-    let tpl = template(im, x0, y0, size);
-    let mut r = vec![0f32; size * size];
-    let (mut best, mut best_ssd, mut best_index) = (candidates[0], f32::INFINITY, 0);
-    for (k, &c) in candidates.iter().enumerate() {
-        let ssd = residuals(im, &tpl, x0, y0, size, c, &mut r);
-        if ssd < best_ssd {
-            (best, best_ssd, best_index) = (c, ssd, k);
-        }
+/// The mean-normalised SSD of the template against `i1` displaced by `d`, and the
+/// Gauss-Newton right-hand side. The gradients are centred, so the residuals' mean drops
+/// out of the right-hand side and only the SSD needs it.
+fn evaluate(i1: &Padded, tpl: &Template, size: usize, d: (f32, f32), buf: &mut [f32]) -> Eval {
+    match (interior(i1, tpl, size, d), size) {
+        (Some(at), 8) => inside::<8>(i1, tpl, at),
+        (Some(at), 12) => inside::<12>(i1, tpl, at),
+        _ => evaluate_clamped(i1, tpl, size, d, buf),
     }
-    if keep_first && best_index == 0 {
-        return best;
+}
+
+/// [`evaluate_inside`], with AVX2 and FMA where the CPU has them for the patch side of
+/// every preset, 8: the workspace builds for generic x86-64, where the loop vectorises
+/// to SSE2 only, and poorly.
+fn inside<const S: usize>(i1: &Padded, tpl: &Template, at: (usize, usize, f32, f32)) -> Eval {
+    #[cfg(target_arch = "x86_64")]
+    if S == 8
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { evaluate_inside8_avx2(i1, tpl, at) };
     }
-    let Some((ixx, ixy, iyy)) = tpl.hinv else {
-        return best;
+    evaluate_inside::<S>(i1, tpl, at)
+}
+
+/// [`evaluate_inside`] for 8 x 8 patches, one row a vector.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn evaluate_inside8_avx2(
+    i1: &Padded,
+    tpl: &Template,
+    (ix, iy, ax, ay): (usize, usize, f32, f32),
+) -> Eval {
+    use std::arch::x86_64::*;
+    let w = i1.img.width;
+    // The reads below: rows iy..=iy+8, columns ix..=ix+8 (`interior` puts them inside the
+    // frame), and 64 values of each template array.
+    assert!((iy + 8) * w + ix + 9 <= i1.img.data.len() && ix + 8 < w);
+    assert!(tpl.t.len() == 64 && tpl.cgx.len() == 64 && tpl.cgy.len() == 64);
+    let (vax, vay) = (_mm256_set1_ps(ax), _mm256_set1_ps(ay));
+    let (mut sum, mut sq) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    let (mut bx, mut by) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    for r in 0..8 {
+        let top = i1.img.data.as_ptr().add((iy + r) * w + ix);
+        let bottom = top.add(w);
+        let (a, b) = (_mm256_loadu_ps(top), _mm256_loadu_ps(top.add(1)));
+        let (c, d) = (_mm256_loadu_ps(bottom), _mm256_loadu_ps(bottom.add(1)));
+        let upper = _mm256_fmadd_ps(vax, _mm256_sub_ps(b, a), a);
+        let lower = _mm256_fmadd_ps(vax, _mm256_sub_ps(d, c), c);
+        let v = _mm256_fmadd_ps(vay, _mm256_sub_ps(lower, upper), upper);
+        let e = _mm256_sub_ps(v, _mm256_loadu_ps(tpl.t.as_ptr().add(8 * r)));
+        sum = _mm256_add_ps(sum, e);
+        sq = _mm256_fmadd_ps(e, e, sq);
+        bx = _mm256_fmadd_ps(_mm256_loadu_ps(tpl.cgx.as_ptr().add(8 * r)), e, bx);
+        by = _mm256_fmadd_ps(_mm256_loadu_ps(tpl.cgy.as_ptr().add(8 * r)), e, by);
+    }
+    let total = |v: __m256| {
+        let mut lanes = [0f32; 8];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), v);
+        lanes.iter().sum::<f32>()
     };
-    let start = best;
-    let mut d = best;
-    residuals(im, &tpl, x0, y0, size, d, &mut r);
-    for _ in 0..iterations {
-        let (mut bx, mut by) = (0f32, 0f32);
-        for ((gx, gy), e) in tpl.cgx.iter().zip(&tpl.cgy).zip(&r) {
-            bx += gx * e;
-            by += gy * e;
+    finish(total(sum), total(sq), total(bx), total(by), 64)
+}
+
+/// [`evaluate`] for a patch of side `S` inside the frame: sampled row by row with the
+/// patch's one set of bilinear weights, the sums in `S` lanes (floating-point sums are not
+/// reassociated by the compiler, so the lanes are what lets the loop vectorise).
+fn evaluate_inside<const S: usize>(
+    i1: &Padded,
+    tpl: &Template,
+    (ix, iy, ax, ay): (usize, usize, f32, f32),
+) -> Eval {
+    let (w, data) = (i1.img.width, &i1.img.data);
+    let (mut sum, mut sq, mut bx, mut by) = ([0f32; S], [0f32; S], [0f32; S], [0f32; S]);
+    for r in 0..S {
+        // Each row and the same row one pixel to the right, as slices of S: two plain
+        // loads a row.
+        let (top, bottom) = ((iy + r) * w + ix, (iy + r + 1) * w + ix);
+        let (a, b) = (&data[top..][..S], &data[top + 1..][..S]);
+        let (c_, d_) = (&data[bottom..][..S], &data[bottom + 1..][..S]);
+        let t = &tpl.t[r * S..][..S];
+        let (gx, gy) = (&tpl.cgx[r * S..][..S], &tpl.cgy[r * S..][..S]);
+        for c in 0..S {
+            let upper = a[c] + ax * (b[c] - a[c]);
+            let lower = c_[c] + ax * (d_[c] - c_[c]);
+            let e = upper + ay * (lower - upper) - t[c];
+            sum[c] += e;
+            sq[c] += e * e;
+            bx[c] += gx[c] * e;
+            by[c] += gy[c] * e;
         }
-        let (sx, sy) = (ixx * bx + ixy * by, ixy * bx + iyy * by);
+    }
+    let total = |a: [f32; S]| a.iter().sum::<f32>();
+    finish(total(sum), total(sq), total(bx), total(by), S * S)
+}
+
+/// [`evaluate`] for any patch, clamped at the border: the patch's one set of bilinear
+/// weights on taps clamped to the frame, which is what clamping each coordinate gives.
+fn evaluate_clamped(
+    i1: &Padded,
+    tpl: &Template,
+    size: usize,
+    d: (f32, f32),
+    buf: &mut [f32],
+) -> Eval {
+    let (sx, sy) = i1.at(tpl.x0, tpl.y0, d);
+    if !(sx.is_finite() && sy.is_finite()) {
+        return Eval {
+            ssd: f32::INFINITY,
+            bx: 0.0,
+            by: 0.0,
+        };
+    }
+    let (fx, fy) = (sx.floor(), sy.floor());
+    let (ax, ay) = (sx - fx, sy - fy);
+    let tap = |origin: f32, k: usize, len: usize| {
+        (origin + k as f32).clamp(0.0, (len - 1) as f32) as usize
+    };
+    let (w, h, data) = (i1.img.width, i1.img.height, &i1.img.data);
+    for (r, row) in buf.chunks_exact_mut(size).enumerate() {
+        let (y0, y1) = (tap(fy, r, h), tap(fy, r + 1, h));
+        for (c, o) in row.iter_mut().enumerate() {
+            let (x0, x1) = (tap(fx, c, w), tap(fx, c + 1, w));
+            let (a, b) = (data[y0 * w + x0], data[y0 * w + x1]);
+            let (p, q) = (data[y1 * w + x0], data[y1 * w + x1]);
+            let upper = a + ax * (b - a);
+            let lower = p + ax * (q - p);
+            *o = upper + ay * (lower - upper);
+        }
+    }
+    let (mut sum, mut sq, mut bx, mut by) = (0f32, 0f32, 0f32, 0f32);
+    for (((&v, &t), &gx), &gy) in buf.iter().zip(&tpl.t).zip(&tpl.cgx).zip(&tpl.cgy) {
+        let e = v - t;
+        sum += e;
+        sq += e * e;
+        bx += gx * e;
+        by += gy * e;
+    }
+    finish(sum, sq, bx, by, buf.len())
+}
+
+fn finish(sum: f32, sq: f32, bx: f32, by: f32, n: usize) -> Eval {
+    Eval {
+        ssd: (sq - sum * sum / n as f32).max(0.0),
+        bx,
+        by,
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Eval {
+    ssd: f32,
+    bx: f32,
+    by: f32,
+}
+
+/// A patch's displacement and its SSD.
+#[derive(Clone, Copy)]
+struct Found {
+    d: (f32, f32),
+    ssd: f32,
+}
+
+/// Gauss-Newton from `start` (with its evaluation); the best displacement seen, never
+/// worse than `start`.
+fn descend(
+    i1: &Padded,
+    tpl: &Template,
+    size: usize,
+    (start, mut e): (Found, Eval),
+    iterations: usize,
+    buf: &mut [f32],
+) -> Found {
+    let Some((ixx, ixy, iyy)) = tpl.hinv else {
+        return start;
+    };
+    let mut best = start;
+    let mut d = start.d;
+    for _ in 0..iterations {
+        let (sx, sy) = (ixx * e.bx + ixy * e.by, ixy * e.bx + iyy * e.by);
         d = (d.0 - sx, d.1 - sy);
-        let ssd = residuals(im, &tpl, x0, y0, size, d, &mut r);
-        if ssd < best_ssd {
-            (best, best_ssd) = (d, ssd);
+        e = evaluate(i1, tpl, size, d, buf);
+        if e.ssd < best.ssd {
+            best = Found { d, ssd: e.ssd };
         }
         if sx * sx + sy * sy < 1e-4 {
             break;
         }
     }
     // A patch that wandered further than its own size has lost its way.
-    let (ex, ey) = (best.0 - start.0, best.1 - start.1);
+    let (ex, ey) = (best.d.0 - start.d.0, best.d.1 - start.d.1);
     if ex * ex + ey * ey > (size * size) as f32 {
         return start;
+    }
+    best
+}
+
+/// The best of `candidates` by SSD (the first on a tie), with its evaluation.
+fn best_candidate(
+    i1: &Padded,
+    tpl: &Template,
+    size: usize,
+    candidates: &[(f32, f32)],
+    buf: &mut [f32],
+) -> (Found, Eval) {
+    let mut best = (
+        Found {
+            d: candidates[0],
+            ssd: f32::INFINITY,
+        },
+        Eval {
+            ssd: f32::INFINITY,
+            bx: 0.0,
+            by: 0.0,
+        },
+    );
+    for &c in candidates {
+        let e = evaluate(i1, tpl, size, c, buf);
+        if e.ssd < best.0.ssd {
+            best = (Found { d: c, ssd: e.ssd }, e);
+        }
     }
     best
 }
@@ -179,55 +388,95 @@ pub fn inverse_search(
     let stride = cfg.patch_stride.clamp(1, size);
     let xs = positions(w, size, stride);
     let ys = positions(h, size, stride);
-    let centre = (size as f32 - 1.0) * 0.5;
     let (nx, ny) = (xs.len(), ys.len());
-    let mut d: Vec<(f32, f32)> = (0..ny * nx)
+    let templates: Vec<Template> = (0..ny * nx)
         .into_par_iter()
-        .map(|k| {
-            let (x0, y0) = (xs[k % nx], ys[k / nx]);
-            let (cx, cy) = (x0 as f32 + centre, y0 as f32 + centre);
-            let mut cands = vec![prior.sample(cx, cy)];
-            if let Some(g) = guess {
-                cands.push(g.sample(cx, cy));
-            }
-            search_patch(im, (x0, y0), size, &cands, cfg.gd_iterations, false)
+        .map(|k| template(im, xs[k % nx], ys[k / nx], size))
+        .collect();
+    let centre = (size as f32 - 1.0) * 0.5;
+    let buffer = || vec![0f32; size * size];
+    let mut found: Vec<Found> = templates
+        .par_iter()
+        .map_init(buffer, |buf, tpl| {
+            let (cx, cy) = (tpl.x0 as f32 + centre, tpl.y0 as f32 + centre);
+            let mut cands = [prior.sample(cx, cy); 2];
+            let n = match guess {
+                Some(g) => {
+                    cands[1] = g.sample(cx, cy);
+                    2
+                }
+                None => 1,
+            };
+            let start = best_candidate(im.i1, tpl, size, &cands[..n], buf);
+            descend(im.i1, tpl, size, start, cfg.gd_iterations, buf)
         })
         .collect();
-    // Spatial propagation: each patch also tries its four neighbours' displacements, so
-    // a patch that found the motion hands it to weakly textured neighbours. (DIS sweeps
-    // the patches in order for this; each pass here reads the last pass's results, which
-    // runs in parallel and propagates one patch per pass.)
-    for _ in 0..cfg.propagation_passes {
-        let last = d.clone();
-        d = (0..ny * nx)
-            .into_par_iter()
-            .map(|k| {
-                let (i, j) = (k / nx, k % nx);
-                let mut cands = vec![last[k]];
-                if j > 0 {
-                    cands.push(last[k - 1]);
-                }
-                if j + 1 < nx {
-                    cands.push(last[k + 1]);
-                }
-                if i > 0 {
-                    cands.push(last[k - nx]);
-                }
-                if i + 1 < ny {
-                    cands.push(last[k + nx]);
-                }
-                search_patch(
-                    im,
-                    (xs[j], ys[i]),
-                    size,
-                    &cands,
-                    cfg.gd_iterations / 2,
-                    true,
-                )
-            })
-            .collect();
+    propagate(im.i1, &templates, (nx, ny), size, cfg, &mut found);
+    Patches {
+        size,
+        xs,
+        ys,
+        d: found.into_iter().map(|f| f.d).collect(),
     }
-    Patches { size, xs, ys, d }
+}
+
+/// Spatial propagation: each patch also tries its four neighbours' displacements, so a
+/// patch that found the motion hands it to weakly textured neighbours. (DIS sweeps the
+/// patches in order for this; each pass here reads the last pass's results, which runs in
+/// parallel and propagates one patch per pass.) A neighbour that did not change in the
+/// last pass was tried then already and lost, so only changed ones are tried: a pass
+/// costs as much as the motion still spreading, and the passes stop when nothing moves.
+fn propagate(
+    i1: &Padded,
+    templates: &[Template],
+    (nx, ny): (usize, usize),
+    size: usize,
+    cfg: &DisConfig,
+    found: &mut Vec<Found>,
+) {
+    let mut changed = vec![true; nx * ny];
+    for _ in 0..cfg.propagation_passes {
+        let last = std::mem::take(found);
+        let next: Vec<(Found, bool)> = (0..nx * ny)
+            .into_par_iter()
+            .map_init(
+                || vec![0f32; size * size],
+                |buf, k| {
+                    let (i, j) = (k / nx, k % nx);
+                    let neighbours = [
+                        (j > 0).then(|| k - 1),
+                        (j + 1 < nx).then(|| k + 1),
+                        (i > 0).then(|| k - nx),
+                        (i + 1 < ny).then(|| k + nx),
+                    ];
+                    let own = last[k];
+                    let mut best: Option<(Found, Eval)> = None;
+                    for m in neighbours.into_iter().flatten().filter(|&m| changed[m]) {
+                        let d = last[m].d;
+                        let e = evaluate(i1, &templates[k], size, d, buf);
+                        let to_beat = best.as_ref().map_or(own.ssd, |b| b.0.ssd);
+                        if e.ssd < to_beat {
+                            best = Some((Found { d, ssd: e.ssd }, e));
+                        }
+                    }
+                    match best {
+                        // Its own displacement stays the best: it has converged there.
+                        None => (own, false),
+                        Some(start) => {
+                            let r =
+                                descend(i1, &templates[k], size, start, cfg.gd_iterations / 2, buf);
+                            (r, r.d != own.d)
+                        }
+                    }
+                },
+            )
+            .collect();
+        changed = next.iter().map(|&(_, c)| c).collect();
+        *found = next.into_iter().map(|(f, _)| f).collect();
+        if !changed.contains(&true) {
+            break;
+        }
+    }
 }
 
 /// For each index along a side, the range of patch indices covering it.
@@ -243,9 +492,10 @@ fn cover(len: usize, starts: &[usize], size: usize) -> Vec<(usize, usize)> {
 
 /// The dense field: each pixel the mean of the displacements of the patches covering it,
 /// each weighted by 1 / max(1, |photometric error of that displacement at the pixel|).
-pub fn densify(i0: &Gray, i1: &Gray, p: &Patches) -> Field {
+/// Rows run in parallel; along a row, each covering patch adds its row segment, sampled
+/// with the patch's one set of bilinear weights.
+pub fn densify(i0: &Gray, i1: &Padded, p: &Patches) -> Field {
     let (w, h) = (i0.width, i0.height);
-    let cols = cover(w, &p.xs, p.size);
     let rows = cover(h, &p.ys, p.size);
     let nx = p.xs.len();
     let mut out = Field::zeros(w, h);
@@ -253,27 +503,139 @@ pub fn densify(i0: &Gray, i1: &Gray, p: &Patches) -> Field {
         .par_chunks_mut(w)
         .zip(out.v.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(y, (ru, rv))| {
-            let (ia, ib) = rows[y];
-            for x in 0..w {
-                let (ja, jb) = cols[x];
-                let i0v = i0.at(x, y);
-                let (mut su, mut sv, mut sw) = (0f32, 0f32, 0f32);
+        .for_each_init(
+            || vec![0f32; w],
+            |sw, (y, (ru, rv))| {
+                sw.fill(0.0);
+                let i0_row = &i0.data[y * w..][..w];
+                let (ia, ib) = rows[y];
                 for i in ia..ib {
-                    for j in ja..jb {
-                        let (du, dv) = p.d[i * nx + j];
-                        let e = (i1.sample(x as f32 + du, y as f32 + dv) - i0v).abs();
-                        let wgt = 1.0 / e.max(1.0);
-                        su += wgt * du;
-                        sv += wgt * dv;
-                        sw += wgt;
+                    for (j, &x0) in p.xs.iter().enumerate() {
+                        let span = x0..x0 + p.size;
+                        let segment = Segment {
+                            u: &mut ru[span.clone()],
+                            v: &mut rv[span.clone()],
+                            w: &mut sw[span.clone()],
+                        };
+                        add_segment(i1, &i0_row[span], (x0, y), p.d[i * nx + j], segment);
                     }
                 }
-                if sw > 0.0 {
-                    ru[x] = su / sw;
-                    rv[x] = sv / sw;
+                for ((u, v), &s) in ru.iter_mut().zip(rv.iter_mut()).zip(sw.iter()) {
+                    if s > 0.0 {
+                        *u /= s;
+                        *v /= s;
+                    }
+                }
+            },
+        );
+    out
+}
+
+/// The weighted sums of one row segment of the dense field.
+struct Segment<'a> {
+    u: &'a mut [f32],
+    v: &'a mut [f32],
+    w: &'a mut [f32],
+}
+
+/// Adds one patch's displacement `d` to the pixels `x0..` of row `y`, each weighted by how
+/// well it explains the pixel (`i0_row`: the current frame there).
+fn add_segment(i1: &Padded, i0_row: &[f32], (x0, y): (usize, usize), d: (f32, f32), s: Segment) {
+    let n = i0_row.len();
+    let (sx, sy) = i1.at(x0, y, d);
+    let mut add = |k: usize, value: f32| {
+        let wgt = 1.0 / (value - i0_row[k]).abs().max(1.0);
+        s.u[k] += wgt * d.0;
+        s.v[k] += wgt * d.1;
+        s.w[k] += wgt;
+    };
+    let inside = sx >= 0.0
+        && sy >= 0.0
+        && (sx as usize) + n < i1.img.width
+        && (sy as usize) + 1 < i1.img.height;
+    if !inside {
+        for k in 0..n {
+            add(k, i1.img.sample(sx + k as f32, sy));
+        }
+        return;
+    }
+    // Non-negative: truncation is the floor.
+    let (ix, iy) = (sx as usize, sy as usize);
+    let (ax, ay) = (sx - ix as f32, sy - iy as f32);
+    let (w, data) = (i1.img.width, &i1.img.data);
+    let (top, bottom) = (iy * w + ix, (iy + 1) * w + ix);
+    let (a, b) = (&data[top..][..n], &data[top + 1..][..n]);
+    let (c, e) = (&data[bottom..][..n], &data[bottom + 1..][..n]);
+    for k in 0..n {
+        let upper = a[k] + ax * (b[k] - a[k]);
+        let lower = c[k] + ax * (e[k] - c[k]);
+        add(k, upper + ay * (lower - upper));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(w: usize, h: usize) -> Gray {
+        Gray::from_fn(w, h, |x, y| {
+            100.0 + 50.0 * (0.37 * x).sin() * (0.29 * y).cos() + 0.5 * x
+        })
+    }
+
+    #[test]
+    fn padded_sampling_is_clamped_sampling() {
+        let f = frame(23, 17);
+        let p = Padded::new(&f, 5);
+        for &(x, y) in &[(0usize, 0usize), (22, 16), (3, 9), (22, 0)] {
+            for &d in &[
+                (-7.3f32, 2.5f32),
+                (4.75, -9.1),
+                (0.0, 0.0),
+                (-2.2, -2.2),
+                (30.0, 1.0),
+            ] {
+                let (sx, sy) = p.at(x, y, d);
+                let (a, b) = (
+                    p.img.sample(sx, sy),
+                    f.sample(x as f32 + d.0, y as f32 + d.1),
+                );
+                assert!((a - b).abs() < 1e-3, "({x},{y}) + {d:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_evaluation_path_agrees() {
+        let (i0, i1) = (frame(40, 32), frame(40, 32));
+        let (gx, gy) = i0.gradients();
+        let padded = Padded::new(&i1, 24);
+        let im = Images {
+            i0: &i0,
+            i1: &padded,
+            gx: &gx,
+            gy: &gy,
+        };
+        let mut buf = vec![0f32; 64];
+        for &(x0, y0) in &[(0usize, 0usize), (16, 12), (32, 24)] {
+            let tpl = template(&im, x0, y0, 8);
+            for &d in &[(0.3f32, -0.6f32), (-3.25, 2.5), (1.5, 1.5), (-30.0, 0.5)] {
+                let clamped = evaluate_clamped(&padded, &tpl, 8, d, &mut buf);
+                let fast = evaluate(&padded, &tpl, 8, d, &mut buf);
+                let generic = match interior(&padded, &tpl, 8, d) {
+                    Some(at) => evaluate_inside::<8>(&padded, &tpl, at),
+                    None => clamped,
+                };
+                for e in [fast, generic] {
+                    let close = |a: f32, b: f32| (a - b).abs() <= 1e-3 * (1.0 + b.abs());
+                    assert!(
+                        close(e.ssd, clamped.ssd)
+                            && close(e.bx, clamped.bx)
+                            && close(e.by, clamped.by),
+                        "patch ({x0},{y0}) + {d:?}"
+                    );
                 }
             }
-        });
-    out
+        }
+    }
 }
