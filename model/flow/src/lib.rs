@@ -38,7 +38,8 @@ pub use image::Gray;
 pub use variational::RefineConfig;
 
 /// Settings of [`DisFlow`]; the presets mirror OpenCV's in spirit, `default()` is the
-/// accuracy the node uses.
+/// node's (`fast`: on generated driving frames within 3 % of `medium`'s EPE at a third of
+/// its time, model/flow/README.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DisConfig {
     /// The finest pyramid level computed (0: full resolution; 1: half, then upsampled).
@@ -60,7 +61,7 @@ pub struct DisConfig {
 
 impl Default for DisConfig {
     fn default() -> Self {
-        DisConfig::medium()
+        DisConfig::fast()
     }
 }
 

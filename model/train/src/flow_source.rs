@@ -19,7 +19,7 @@ pub enum FlowSource {
     /// The dataset's flow files.
     #[default]
     Dataset,
-    /// Estimated from the clip's frames (DIS, medium preset).
+    /// Estimated from the clip's frames (DIS, the node's default preset).
     Internal,
 }
 
@@ -27,7 +27,7 @@ pub enum FlowSource {
 pub fn estimate_clip_flow(clip: &mut Clip) {
     let (h, w) = (clip.height, clip.width);
     let n = h * w;
-    let dis = DisFlow::new(DisConfig::medium());
+    let dis = DisFlow::new(DisConfig::default());
     let grays: Vec<Gray> = clip
         .images
         .chunks_exact(3 * n)

@@ -110,7 +110,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("image_transport", s("raw"), false, "camera transport, as image_transport names them: raw (sensor_msgs/Image on camera_topic) | compressed (sensor_msgs/CompressedImage, jpeg or png, on camera_topic/compressed)"),
         spec("flow_topic", s("/camera/optical_flow"), false, "sensor_msgs/Image 32FC2 flow from the previous frame, pixels"),
         spec("flow_source", s("auto"), false, "where a frame's optical flow comes from: topic (flow_topic only) | internal (computed from the previous camera frame, flow_topic not subscribed) | auto (flow_topic while flow arrives, else internal)"),
-        spec("flow_preset", s("medium"), true, "internal flow's DIS preset: ultrafast | fast | medium (see model/flow/README.md)"),
+        spec("flow_preset", s("fast"), true, "internal flow's DIS preset: ultrafast | fast | medium (see model/flow/README.md)"),
         spec("camera_info_topic", s("/camera/camera_info"), false, "sensor_msgs/CameraInfo (optional)"),
         spec("reset_topic", s("~/reset"), false, "any message here resets the model state (std_msgs/Empty)"),
         spec("segmentation_topic", s("~/segmentation"), false, "mono8 class ids"),
