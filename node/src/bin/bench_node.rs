@@ -7,7 +7,9 @@
 //! the network in this process (the node's `inference` path, same input size, all
 //! decoders), then one camera + flow frame to the node, timed from publishing the camera
 //! frame to the last of segmentation, depth and odometry received; so both see the same
-//! machine load. Phase 2 sends at fixed rates (multiples of 1 / the end-to-end p50) and
+//! machine load. With `--camera WxH` the camera (and flow) frames are of that size and
+//! the node resizes them to its input, as beside a native-resolution camera; with
+//! `--flow-source internal` no flow is sent and the node computes it. Phase 2 sends at fixed rates (multiples of 1 / the end-to-end p50) and
 //! counts the frames that come out. Re-runs itself in a private network namespace
 //! (`unshare -n`) when not in one.
 //!
@@ -54,6 +56,13 @@ struct Args {
     /// Input height.
     #[arg(long, default_value_t = 256)]
     height: u32,
+    /// The camera's size as WIDTHxHEIGHT (default: the input size); the node resizes.
+    #[arg(long, value_parser = parse_size)]
+    camera: Option<(u32, u32)>,
+    /// topic: the bench sends flow beside each camera frame; internal: camera only, the
+    /// node computes the flow.
+    #[arg(long, default_value = "topic")]
+    flow_source: String,
     /// Frames of phase 1 (at least 2).
     #[arg(long, default_value_t = 20)]
     frames: usize,
@@ -69,6 +78,14 @@ struct Args {
     /// Phase 2 rates, multiples of 1 / the end-to-end p50.
     #[arg(long, value_delimiter = ',', default_values_t = [0.7, 0.85, 0.95, 1.05])]
     rates: Vec<f64>,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
+    let n = |v: &str| v.parse::<u32>().map_err(|e| format!("`{s}`: {e}"));
+    Ok((n(w)?, n(h)?))
 }
 
 fn dds<T>(r: Result<T, impl std::fmt::Debug>) -> anyhow::Result<T> {
@@ -89,6 +106,8 @@ fn node_args(a: &Args) -> Vec<String> {
         "1000",
         "--diagnostics-period",
         "1.0",
+        "--flow-source",
+        &a.flow_source,
     ]
     .map(str::to_owned)
     .to_vec();
@@ -147,8 +166,16 @@ fn main() -> anyhow::Result<()> {
         ),
         Inference::Burn => Bare::Burn(Box::new(model), Box::new(State::new())),
     };
+    if !matches!(a.flow_source.as_str(), "topic" | "internal") {
+        bail!(
+            "--flow-source: `{}`: expected topic or internal",
+            a.flow_source
+        );
+    }
+    let (cw, ch) = a.camera.unwrap_or((a.width, a.height));
     println!(
-        "bench_node: {}x{} input, network {}, inference {}, backend {}, {} rayon threads",
+        "bench_node: {cw}x{ch} camera, flow {}, {}x{} input, network {}, inference {}, backend {}, {} rayon threads",
+        a.flow_source,
         a.width,
         a.height,
         a.weights.as_deref().unwrap_or(&a.config),
@@ -169,7 +196,17 @@ fn main() -> anyhow::Result<()> {
         .enable_all()
         .worker_threads(2)
         .build()?;
-    let result = rt.block_on(drive(&a, bare));
+    // The participant outlives the runtime: the tasks holding readers and writers end
+    // before it does, so RustDDS has its event loop to unregister them with.
+    let ctx = {
+        let dp = dds(rustdds::DomainParticipantBuilder::new(DOMAIN)
+            .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
+            .build())?;
+        dds(ros2_client::Context::from_domain_participant(dp))?
+    };
+    let result = rt.block_on(drive(&a, &ctx, bare));
+    drop(rt);
+    drop(ctx);
     let _ = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status();
@@ -224,7 +261,8 @@ where
 /// The frames the bench sends (one content, a new stamp each).
 struct Source {
     camera: Publisher<Image>,
-    flow: Publisher<Image>,
+    /// None: camera only.
+    flow: Option<Publisher<Image>>,
     rgb: RgbImage,
     flow_img: FlowImage,
     next_ms: i64,
@@ -238,22 +276,19 @@ impl Source {
         let stamp = Time::from_nanos(1_700_000_000_000_000_000 + self.next_ms * 1_000_000)?;
         let hdr = Header::new(stamp, "camera_optical_frame");
         let cam = image::from_rgb8(hdr.clone(), &self.rgb)?;
-        let fl = image::from_flow(hdr, &self.flow_img)?;
-        dds(self.flow.async_publish(fl).await)?;
+        if let Some(flow) = &self.flow {
+            dds(flow
+                .async_publish(image::from_flow(hdr, &self.flow_img)?)
+                .await)?;
+        }
         let sent = Instant::now();
         dds(self.camera.async_publish(cam).await)?;
         Ok((stamp.to_nanos(), sent))
     }
 }
 
-async fn drive(a: &Args, mut bare: Bare) -> anyhow::Result<()> {
-    let (w, h) = (a.width, a.height);
-    let ctx = {
-        let dp = dds(rustdds::DomainParticipantBuilder::new(DOMAIN)
-            .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
-            .build())?;
-        dds(ros2_client::Context::from_domain_participant(dp))?
-    };
+async fn drive(a: &Args, ctx: &ros2_client::Context, mut bare: Bare) -> anyhow::Result<()> {
+    let (w, h) = a.camera.unwrap_or((a.width, a.height));
     let mut node = dds(ctx.new_node(
         NodeName::new("/bench", "driver").unwrap(),
         NodeOptions::new().enable_rosout(false),
@@ -312,7 +347,10 @@ async fn drive(a: &Args, mut bare: Bare) -> anyhow::Result<()> {
     };
     let mut src = Source {
         camera: publisher("/camera", "image_raw")?,
-        flow: publisher("/camera", "optical_flow")?,
+        flow: match a.flow_source.as_str() {
+            "topic" => Some(publisher("/camera", "optical_flow")?),
+            _ => None,
+        },
         rgb: RgbImage::from_fn(w, h, |x, y| {
             image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])
         }),
@@ -321,14 +359,16 @@ async fn drive(a: &Args, mut bare: Bare) -> anyhow::Result<()> {
     };
     tokio::time::timeout(Duration::from_secs(120), async {
         src.camera.wait_for_subscription(&node).await;
-        src.flow.wait_for_subscription(&node).await;
+        if let Some(flow) = &src.flow {
+            flow.wait_for_subscription(&node).await;
+        }
     })
     .await
     .context("perception_node did not subscribe within 120 s")?;
     tokio::time::sleep(Duration::from_secs(2)).await;
 
     // Phase 1, interleaved: a bare step here, then a frame through the node.
-    let (hu, wu) = (h as usize, w as usize);
+    let (hu, wu) = (a.height as usize, a.width as usize);
     let frame = vec![0.5f32; 3 * hu * wu];
     let flow = vec![0.1f32; 2 * hu * wu];
     let mut step_ms = Vec::new();

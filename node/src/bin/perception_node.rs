@@ -48,10 +48,5 @@ fn run() -> anyhow::Result<()> {
     if cl.out.is_some() {
         anyhow::bail!("--out is only for offline mode (--bag IN --out OUT)");
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
-    runtime.block_on(scenefilter_node::live::run(cl, params))
+    scenefilter_node::live::run_blocking(cl, params)
 }

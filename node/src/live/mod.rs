@@ -63,14 +63,33 @@ pub fn sync_config(rt: &RuntimeParams) -> SyncConfig {
     }
 }
 
+/// Runs the node on a tokio runtime of its own (2 workers) until SIGINT or SIGTERM. The
+/// DDS participant outlives the runtime: the tasks holding readers and writers end before
+/// it does, so RustDDS still has its event loop to unregister them with at exit.
+pub fn run_blocking(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
+    let context = RosEnv::from_env()?.context()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("starting the tokio runtime: {e}"))?;
+    let result = runtime.block_on(run(cl, params, &context));
+    drop(runtime);
+    drop(context);
+    result
+}
+
 /// Runs the node until SIGINT or SIGTERM: configured and active from the start, or, when
 /// `managed`, unconfigured until `~/change_state` says otherwise.
-pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
+pub async fn run(
+    cl: CommandLine,
+    params: NodeParams,
+    context: &ros2_client::Context,
+) -> anyhow::Result<()> {
     let declared = with_qos_parameters(&cl, &params)?;
     let live = LiveParams::new(&declared, &params.runtime);
-    let context = RosEnv::from_env()?.context()?;
     let options = param_services::node_options(&declared, live.clone());
-    let mut node = start_node(&context, &cl.namespace, &cl.node_name, options)?;
+    let mut node = start_node(context, &cl.namespace, &cl.node_name, options)?;
     if params.use_sim_time {
         node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
             .map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
@@ -81,7 +100,7 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
         services = Some(LifecycleServices::create(&mut node, &cl)?);
         tracing::info!("{}: managed, unconfigured", cl.fully_qualified_name());
     } else {
-        let c = Configured::start(&context, &mut node, &cl, &params, &live)?;
+        let c = Configured::start(context, &mut node, &cl, &params, &live)?;
         c.shared.sink.set_active(true);
         configured = Some(c);
     }
@@ -114,7 +133,7 @@ pub async fn run(cl: CommandLine, params: NodeParams) -> anyhow::Result<()> {
                 };
                 s.change_state(id, &transition, |work| {
                     let step = Transitions {
-                        context: &context,
+                        context,
                         node: &mut node,
                         cl: &cl,
                         params: &params,
