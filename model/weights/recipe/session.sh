@@ -119,6 +119,8 @@ if [ "$EVAL" = 1 ]; then
             --height "$height" --width "$width" \
             --clip-frames 20 --clip-stride 20 --stats-clips 16 \
             --out "$DATA/eval/$set" --log "$RUN_KEPT/evaluations.csv" --label "$set"
+        cp "$DATA/eval/$set/grid.png" "$ROOT/model/weights/pictures/grid_$set.png"
+        cp "$DATA/eval/$set/report.json" "$RUN_KEPT/report_$set.json"
     done
 fi
 
