@@ -145,8 +145,12 @@ fn interior(
     }
     // Non-negative: truncation is the floor.
     let (ix, iy) = (sx as usize, sy as usize);
-    (ix + size < i1.img.width && iy + size < i1.img.height)
-        .then_some((ix, iy, sx - ix as f32, sy - iy as f32))
+    (ix + size < i1.img.width && iy + size < i1.img.height).then_some((
+        ix,
+        iy,
+        sx - ix as f32,
+        sy - iy as f32,
+    ))
 }
 
 /// The mean-normalised SSD of the template against `i1` displaced by `d`, and the
