@@ -24,6 +24,7 @@ use scenefilter_msgs::image::{self, Float1Image, GrayImage};
 use scenefilter_msgs::nav_msgs::Odometry;
 use scenefilter_msgs::sensor_msgs::Image;
 
+use crate::lock::lock;
 use crate::pipeline::FrameOutput;
 
 pub const GT_SEGMENTATION: &str = "/ground_truth/segmentation";
@@ -517,14 +518,10 @@ impl LiveTruth {
         !self.images.is_empty() || self.odom.is_some()
     }
 
-    fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-        m.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
     fn late_scores(&self, scores: anyhow::Result<Option<FrameScores>>, warn: &mut bool) {
         match scores {
             Ok(Some(s)) => {
-                let mut late = Self::lock(&self.late);
+                let mut late = lock(&self.late);
                 late.push(s);
                 let excess = late.len().saturating_sub(MAX_UNMATCHED);
                 late.drain(..excess);
@@ -546,7 +543,7 @@ impl LiveTruth {
             let mut warned = false;
             while let Some(item) = stream.next().await {
                 if let Ok((img, _)) = item {
-                    let scores = Self::lock(&self.evaluator).truth_image(*kind, &img);
+                    let scores = lock(&self.evaluator).truth_image(*kind, &img);
                     self.late_scores(scores, &mut warned);
                 }
             }
@@ -559,7 +556,7 @@ impl LiveTruth {
             let mut warned = false;
             while let Some(item) = stream.next().await {
                 if let Ok((odom, _)) = item {
-                    let scores = Self::lock(&self.evaluator).truth_odom(&odom);
+                    let scores = lock(&self.evaluator).truth_odom(&odom);
                     self.late_scores(scores, &mut warned);
                 }
             }
@@ -579,11 +576,11 @@ impl LiveTruth {
         if !self.is_on() {
             return Vec::new();
         }
-        let now = Self::lock(&self.evaluator).prediction(out);
-        let mut frames = Self::lock(&self.frames);
+        let now = lock(&self.evaluator).prediction(out);
+        let mut frames = lock(&self.frames);
         frames.insert(out.stamp_ns, frame_index);
         bounded(&mut frames);
-        let mut scores = std::mem::take(&mut *Self::lock(&self.late));
+        let mut scores = std::mem::take(&mut *lock(&self.late));
         scores.extend(now);
         scores
             .into_iter()
@@ -599,7 +596,7 @@ impl LiveTruth {
 
     /// The run's metrics so far, `None` without ground truth.
     pub fn metrics(&self) -> Option<Metrics> {
-        Self::lock(&self.evaluator).finish()
+        lock(&self.evaluator).finish()
     }
 }
 

@@ -350,28 +350,16 @@ fn bad_input_is_a_clear_error_and_loses_nothing() {
     let bytes = std::fs::read(&model_file).unwrap();
     std::fs::write(&model_file, &bytes[..bytes.len() / 3]).unwrap();
     let damaged = files_of(&run);
-    let err = trainer::resume(
-        &run,
-        &ResumeOptions {
-            epochs: Some(2),
-            ..Default::default()
-        },
-        &quiet(),
-    )
-    .unwrap_err();
+    let two_epochs = ResumeOptions {
+        epochs: Some(2),
+        ..Default::default()
+    };
+    let err = trainer::resume(&run, &two_epochs, &quiet()).unwrap_err();
     assert!(err.to_string().contains("model.bpk"), "{err}");
     assert_eq!(files_of(&run), damaged, "a failed resume wrote nothing");
     std::fs::write(latest.join("optimizer.bpk"), b"not burnpack").unwrap();
     std::fs::write(&model_file, &bytes).unwrap();
-    let err = trainer::resume(
-        &run,
-        &ResumeOptions {
-            epochs: Some(2),
-            ..Default::default()
-        },
-        &quiet(),
-    )
-    .unwrap_err();
+    let err = trainer::resume(&run, &two_epochs, &quiet()).unwrap_err();
     assert!(err.to_string().contains("optimizer.bpk"), "{err}");
     // Everything but the damaged checkpoint file is as it was.
     let after = files_of(&run);
