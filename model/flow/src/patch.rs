@@ -5,8 +5,9 @@
 //!
 //! The cost is in sampling the previous frame under a displaced patch. A patch moves by one
 //! displacement, so its bilinear weights are the same for every pixel: the interior of the
-//! frame is sampled row by row with those weights (the loop vectorises), and only a patch
-//! reaching past the border is sampled pixel by pixel with clamping.
+//! frame is sampled row by row with those weights (the loop vectorises). The frame is
+//! padded with replicated pixels ([`Padded`]), so only a patch displaced past the padding
+//! is sampled pixel by pixel with clamping.
 
 use rayon::prelude::*;
 
@@ -53,6 +54,31 @@ impl Padded {
     fn at(&self, x: usize, y: usize, d: (f32, f32)) -> (f32, f32) {
         let p = self.pad as f32;
         (x as f32 + p + d.0, y as f32 + p + d.1)
+    }
+
+    /// The block of `cols` x `rows` pixels at (x, y) of the frame displaced by `d`: its
+    /// top-left pixel in the padded image and its bilinear weights, when the block and its
+    /// right and bottom neighbours lie inside the padded image (else `None`: sample it
+    /// clamped).
+    fn inside(
+        &self,
+        (x, y): (usize, usize),
+        d: (f32, f32),
+        (cols, rows): (usize, usize),
+    ) -> Option<(usize, usize, f32, f32)> {
+        let (sx, sy) = self.at(x, y, d);
+        // False for a NaN displacement too.
+        if !(sx >= 0.0 && sy >= 0.0) {
+            return None;
+        }
+        // Non-negative: truncation is the floor.
+        let (ix, iy) = (sx as usize, sy as usize);
+        (ix + cols < self.img.width && iy + rows < self.img.height).then_some((
+            ix,
+            iy,
+            sx - ix as f32,
+            sy - iy as f32,
+        ))
     }
 }
 
@@ -130,34 +156,11 @@ fn template(im: &Images, x0: usize, y0: usize, size: usize) -> Template {
     }
 }
 
-/// Where the patch displaced by `d` lies in padded `i1`: its top-left pixel and the bilinear
-/// weights, when it and its right and bottom neighbours are inside the frame.
-fn interior(
-    i1: &Padded,
-    tpl: &Template,
-    size: usize,
-    d: (f32, f32),
-) -> Option<(usize, usize, f32, f32)> {
-    let (sx, sy) = i1.at(tpl.x0, tpl.y0, d);
-    // False for a NaN displacement too: it takes the clamped path.
-    if !(sx >= 0.0 && sy >= 0.0) {
-        return None;
-    }
-    // Non-negative: truncation is the floor.
-    let (ix, iy) = (sx as usize, sy as usize);
-    (ix + size < i1.img.width && iy + size < i1.img.height).then_some((
-        ix,
-        iy,
-        sx - ix as f32,
-        sy - iy as f32,
-    ))
-}
-
 /// The mean-normalised SSD of the template against `i1` displaced by `d`, and the
 /// Gauss-Newton right-hand side. The gradients are centred, so the residuals' mean drops
 /// out of the right-hand side and only the SSD needs it.
 fn evaluate(i1: &Padded, tpl: &Template, size: usize, d: (f32, f32), buf: &mut [f32]) -> Eval {
-    match (interior(i1, tpl, size, d), size) {
+    match (i1.inside((tpl.x0, tpl.y0), d, (size, size)), size) {
         (Some(at), 8) => inside::<8>(i1, tpl, at),
         (Some(at), 12) => inside::<12>(i1, tpl, at),
         _ => evaluate_clamped(i1, tpl, size, d, buf),
@@ -189,8 +192,8 @@ unsafe fn evaluate_inside8_avx2(
 ) -> Eval {
     use std::arch::x86_64::*;
     let w = i1.img.width;
-    // The reads below: rows iy..=iy+8, columns ix..=ix+8 (`interior` puts them inside the
-    // frame), and 64 values of each template array.
+    // The reads below: rows iy..=iy+8, columns ix..=ix+8 (`Padded::inside` puts them in
+    // the padded image), and 64 values of each template array.
     assert!((iy + 8) * w + ix + 9 <= i1.img.data.len() && ix + 8 < w);
     assert!(tpl.t.len() == 64 && tpl.cgx.len() == 64 && tpl.cgy.len() == 64);
     let (vax, vay) = (_mm256_set1_ps(ax), _mm256_set1_ps(ay));
@@ -553,19 +556,12 @@ fn add_segment(i1: &Padded, i0_row: &[f32], (x0, y): (usize, usize), d: (f32, f3
         s.v[k] += wgt * d.1;
         s.w[k] += wgt;
     };
-    let inside = sx >= 0.0
-        && sy >= 0.0
-        && (sx as usize) + n < i1.img.width
-        && (sy as usize) + 1 < i1.img.height;
-    if !inside {
+    let Some((ix, iy, ax, ay)) = i1.inside((x0, y), d, (n, 1)) else {
         for k in 0..n {
             add(k, i1.img.sample(sx + k as f32, sy));
         }
         return;
-    }
-    // Non-negative: truncation is the floor.
-    let (ix, iy) = (sx as usize, sy as usize);
-    let (ax, ay) = (sx - ix as f32, sy - iy as f32);
+    };
     let (w, data) = (i1.img.width, &i1.img.data);
     let (top, bottom) = (iy * w + ix, (iy + 1) * w + ix);
     let (a, b) = (&data[top..][..n], &data[top + 1..][..n]);
@@ -626,7 +622,7 @@ mod tests {
             for &d in &[(0.3f32, -0.6f32), (-3.25, 2.5), (1.5, 1.5), (-30.0, 0.5)] {
                 let clamped = evaluate_clamped(&padded, &tpl, 8, d, &mut buf);
                 let fast = evaluate(&padded, &tpl, 8, d, &mut buf);
-                let generic = match interior(&padded, &tpl, 8, d) {
+                let generic = match padded.inside((x0, y0), d, (8, 8)) {
                     Some(at) => evaluate_inside::<8>(&padded, &tpl, at),
                     None => clamped,
                 };
