@@ -377,10 +377,17 @@ fn check(r: &Outputs, sent: &[Time], plan: &Plan) {
             "the bad flow is counted (its frame ran on zero flow)"
         );
     } else {
-        // A dropped frame may be a bad one: each count is at most what was sent.
-        assert!(bad_encoding as u64 <= sent_bad(plan.wrong_encoding));
-        assert!(bad_length as u64 <= sent_bad(plan.short_data));
-        assert!(num("rejected.flow_encoding") as u64 <= sent_bad(plan.bad_flow));
+        // A dropped frame may be a bad one: each count is what was sent, less at most
+        // the frames dropped.
+        let within = |counted: usize, sent: u64| {
+            counted as u64 <= sent && counted as u64 + dropped as u64 >= sent
+        };
+        assert!(within(bad_encoding, sent_bad(plan.wrong_encoding)));
+        assert!(within(bad_length, sent_bad(plan.short_data)));
+        assert!(within(
+            num("rejected.flow_encoding"),
+            sent_bad(plan.bad_flow)
+        ));
     }
     assert_eq!(num("resets.stamp_backwards"), sent_passes.len() - 1);
     assert_eq!(num("resets"), sent_passes.len() - 1);
