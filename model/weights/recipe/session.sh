@@ -14,6 +14,7 @@ usage() {
     cat <<USAGE
 Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
                                        [--new-stage CONFIG.json] [--no-eval]
+                                       [--lr LR] [--internal-flow-fraction F]
 
   --minutes M          train for at most M minutes this session (default 60); the run
                        stops after the step that passes it, with a checkpoint
@@ -23,6 +24,11 @@ Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
   --new-stage CONFIG   start a new run from CONFIG, initialised from the kept run's latest
                        weights (or from the shipped weights when no run is kept yet)
   --no-eval            skip the test-town scores after training
+  --lr LR              from this session on, train the kept run at learning rate LR (written
+                       into model/weights/run/config.json, so the change is committed with
+                       the run; Adam's moments carry over)
+  --internal-flow-fraction F
+                       likewise for the share of clips trained on the node's estimated flow
 
 Steps: build (release) -> data (recipe/data.sh) -> train --resume (or start) ->
 write model/weights/run/ back -> evaluate on the test towns -> train --plot.
@@ -34,6 +40,8 @@ DATA="${SCENEFILTER_DATA:-$HOME/.cache/scenefilter/data}"
 WORK=""
 NEW_STAGE=""
 EVAL=1
+SET_LR=""
+SET_FLOW=""
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -42,11 +50,17 @@ while [ $# -gt 0 ]; do
         --work) WORK="$2"; shift ;;
         --new-stage) NEW_STAGE="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
         --no-eval) EVAL=0 ;;
+        --lr) SET_LR="$2"; shift ;;
+        --internal-flow-fraction) SET_FLOW="$2"; shift ;;
         *) echo "session.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
 done
 WORK="${WORK:-$DATA/run-work}"
+if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW" ]; then
+    echo "session.sh: --lr and --internal-flow-fraction change a kept run; a new stage takes them from its CONFIG" >&2
+    exit 2
+fi
 BIN="$ROOT/target/release"
 
 step() { printf '\n== %s (%s)\n' "$1" "$(date -u +%H:%M:%S)"; }
@@ -79,6 +93,18 @@ elif [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
     step "train: resume the kept run for $MINUTES min"
     mkdir -p "$(dirname "$WORK")"
     cp -r "$RUN_KEPT" "$WORK"
+    if [ -n "$SET_LR$SET_FLOW" ]; then
+        python3 - "$WORK/config.json" "$SET_LR" "$SET_FLOW" <<'PY'
+import json, sys
+path, lr, flow = sys.argv[1:]
+config = json.load(open(path))
+for key, value in (("lr", lr), ("internal_flow_fraction", flow)):
+    if value:
+        print(f"session.sh: {key} {config[key]} -> {float(value)}")
+        config[key] = float(value)
+json.dump(config, open(path, "w"), indent=2)
+PY
+    fi
     "$BIN/train" --resume "$WORK" --data "$DATA/train" --max-minutes "$MINUTES" --quiet
 else
     echo "session.sh: no run kept in $RUN_KEPT; start one with --new-stage $RECIPE/<stage>.json" >&2
