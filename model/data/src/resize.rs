@@ -103,15 +103,78 @@ pub fn depth_aware(depth: &DepthMap, dw: usize, dh: usize) -> Vec<f32> {
     out
 }
 
+/// Where 8-bit colour pixels lie in a buffer: bytes from one row to the next (padding
+/// included), bytes from one pixel to the next, and the offsets of red, green and blue
+/// within a pixel (so BGR, RGBA and BGRA are read in place).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Interleaved {
+    pub row_stride: usize,
+    pub pixel_stride: usize,
+    pub rgb_offsets: [usize; 3],
+}
+
+impl Interleaved {
+    /// Packed RGB rows of `width` pixels.
+    pub fn rgb8(width: usize) -> Self {
+        Interleaved {
+            row_stride: 3 * width,
+            pixel_stride: 3,
+            rgb_offsets: [0, 1, 2],
+        }
+    }
+
+    /// The bytes a `sw` x `sh` image of this layout needs.
+    pub fn bytes_needed(&self, sw: usize, sh: usize) -> usize {
+        match (sw, sh) {
+            (0, _) | (_, 0) => 0,
+            _ => (sh - 1) * self.row_stride + (sw - 1) * self.pixel_stride + 3,
+        }
+    }
+}
+
 /// Interleaved RGB bytes to planar `[3,H,W]` floats in [0,1], resized bilinearly.
 pub fn rgb_to_planar(rgb: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<f32> {
+    interleaved_to_planar(rgb, Interleaved::rgb8(sw), (sw, sh), (dw, dh))
+}
+
+/// 8-bit colour pixels laid out as `layout` says to planar RGB `[3,H,W]` floats in [0,1],
+/// resized bilinearly straight from the buffer: only the taps are read and converted, no
+/// full-size copy is made. Equal, value for value, to converting each channel to a float
+/// plane and resizing it with [`bilinear`].
+///
+/// Panics if `bytes` is shorter than [`Interleaved::bytes_needed`].
+pub fn interleaved_to_planar(
+    bytes: &[u8],
+    layout: Interleaved,
+    (sw, sh): (usize, usize),
+    (dw, dh): (usize, usize),
+) -> Vec<f32> {
+    assert!(
+        bytes.len() >= layout.bytes_needed(sw, sh),
+        "{} bytes hold no {sw}x{sh} image of {layout:?}",
+        bytes.len()
+    );
     let mut out = Vec::with_capacity(3 * dw * dh);
-    let mut plane = vec![0f32; sw * sh];
-    for c in 0..3 {
-        for (p, px) in plane.iter_mut().zip(rgb.chunks_exact(3)) {
-            *p = px[c] as f32 / 255.0;
+    let same = sw == dw && sh == dh;
+    let (xs, ys) = (bilinear_taps(sw, dw), bilinear_taps(sh, dh));
+    for offset in layout.rgb_offsets {
+        let row = |y: usize| &bytes[y * layout.row_stride + offset..];
+        let at = |r: &[u8], x: usize| r[x * layout.pixel_stride] as f32 / 255.0;
+        if same {
+            for y in 0..sh {
+                let r = row(y);
+                out.extend((0..sw).map(|x| at(r, x)));
+            }
+            continue;
         }
-        out.extend(bilinear(&plane, sw, sh, dw, dh));
+        for &(y0, y1, wy) in &ys {
+            let (r0, r1) = (row(y0), row(y1));
+            for &(x0, x1, wx) in &xs {
+                let top = at(r0, x0) + (at(r0, x1) - at(r0, x0)) * wx;
+                let bottom = at(r1, x0) + (at(r1, x1) - at(r1, x0)) * wx;
+                out.push(top + (bottom - top) * wy);
+            }
+        }
     }
     out
 }
@@ -138,6 +201,50 @@ pub fn flow(flow: &FlowField, dw: usize, dh: usize) -> FlowField {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reference: each channel a float plane, resized with `bilinear`.
+    fn planes_then_bilinear(rgb: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<f32> {
+        (0..3)
+            .flat_map(|c| {
+                let plane: Vec<f32> = rgb.chunks_exact(3).map(|p| p[c] as f32 / 255.0).collect();
+                bilinear(&plane, sw, sh, dw, dh)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn interleaved_reads_in_place_what_planes_give() {
+        let (sw, sh) = (37, 23);
+        let rgb: Vec<u8> = (0..sw * sh * 3).map(|i| (i * 97 % 251) as u8).collect();
+        // The same pixels as BGRA rows padded to 160 bytes.
+        let stride = 160;
+        let mut bgra = vec![0xAAu8; stride * sh];
+        for (i, p) in rgb.chunks_exact(3).enumerate() {
+            let at = (i / sw) * stride + (i % sw) * 4;
+            bgra[at..at + 4].copy_from_slice(&[p[2], p[1], p[0], 255]);
+        }
+        let layout = Interleaved {
+            row_stride: stride,
+            pixel_stride: 4,
+            rgb_offsets: [2, 1, 0],
+        };
+        for (dw, dh) in [(16, 8), (37, 23), (64, 40), (5, 31)] {
+            let want = planes_then_bilinear(&rgb, sw, sh, dw, dh);
+            assert_eq!(
+                rgb_to_planar(&rgb, sw, sh, dw, dh),
+                want,
+                "rgb8 to {dw}x{dh}"
+            );
+            let got = interleaved_to_planar(&bgra, layout, (sw, sh), (dw, dh));
+            assert_eq!(got, want, "padded bgra8 to {dw}x{dh}");
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "hold no")]
+    fn interleaved_refuses_a_short_buffer() {
+        interleaved_to_planar(&[0; 10], Interleaved::rgb8(2), (2, 2), (1, 1));
+    }
 
     #[test]
     fn bilinear_halving_averages_pairs() {
