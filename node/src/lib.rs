@@ -21,6 +21,7 @@ pub mod offline;
 pub mod outputs;
 pub mod params;
 pub mod pipeline;
+pub mod prepare;
 pub mod qos;
 pub mod slot;
 pub mod summary;

@@ -1,10 +1,10 @@
-//! The per-stream perception pipeline, shared by the live node and offline mode: checks
-//! and decodes a camera frame and its flow, decides whether the recurrent state must
-//! reset, resizes both to the model's input (bilinear RGB; bilinear flow with u, v scaled
-//! to the new size), runs the network's streaming step (the fast CPU path,
-//! `FastSceneFilter`, by default; burn's `SceneFilter::step` with `inference: burn`),
-//! composes the trajectory and returns the outputs at the model's or the input's
-//! resolution. The fast path runs the segmentation and depth decoders only when their
+//! The per-stream perception pipeline, shared by the live node and offline mode: takes a
+//! camera frame and its flow checked, decoded and resized to the model's input by
+//! [`prepare`](crate::prepare) (bilinear RGB; bilinear flow with u, v scaled to the new
+//! size), decides whether the recurrent state must reset, runs the network's streaming
+//! step (the fast CPU path, `FastSceneFilter`, by default; burn's `SceneFilter::step` with
+//! `inference: burn`), composes the trajectory and returns the outputs at the model's or
+//! the input's resolution. The fast path runs the segmentation and depth decoders only when their
 //! outputs are wanted; the pose, and so the recurrent state, is computed for every frame.
 //!
 //! The flow comes from the flow topic or is computed here from the previous camera frame
@@ -26,7 +26,7 @@ use nalgebra::Isometry3;
 use scenefilter_data::pose::isometry_from_motion;
 use scenefilter_data::{resize, DepthMap, FlowField};
 use scenefilter_flow::{DisConfig, DisFlow, Flow, Gray};
-use scenefilter_msgs::image::{self, Float1Image, GrayImage, ImageError};
+use scenefilter_msgs::image::{Float1Image, GrayImage, ImageError};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_net::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
@@ -38,9 +38,7 @@ use crate::params::{
     Backend, FlowPreset, FlowSource, Inference, MissingFlow, NodeParams, OutputSize, RuntimeParams,
     WeightsSource,
 };
-
-/// Camera encodings the node accepts.
-pub const CAMERA_ENCODINGS: [&str; 4] = ["rgb8", "bgr8", "rgba8", "bgra8"];
+use crate::prepare::{prepare, PrepareConfig, PreparedFlow, PreparedFrame};
 
 /// Flow whose aspect ratio differs from the camera's by more than this is not used.
 pub const FLOW_ASPECT_TOLERANCE: f64 = 0.02;
@@ -516,6 +514,15 @@ impl Pipeline {
         PipelineCounters::bump(&mut self.counters.rejected, cause);
     }
 
+    /// What [`prepare`] needs of the settings.
+    pub fn prepare_config(&self) -> PrepareConfig {
+        PrepareConfig {
+            input_width: self.config.input_width,
+            input_height: self.config.input_height,
+            max_input_pixels: self.config.max_input_pixels,
+        }
+    }
+
     /// Processes one frame; a rejected frame leaves the state as it was.
     pub fn process(
         &mut self,
@@ -523,7 +530,18 @@ impl Pipeline {
         flow: Option<&Image>,
         wants: Wants,
     ) -> Result<FrameOutput, Reject> {
-        let result = self.process_inner(camera, flow, wants);
+        let prepared = prepare(&self.prepare_config(), &self.config.runtime, camera, flow);
+        self.process_prepared(prepared, wants)
+    }
+
+    /// Processes a frame [`prepare`] made (on this thread or another); the same as
+    /// [`Pipeline::process`] of the frame's images, rejections and repairs counted alike.
+    pub fn process_prepared(
+        &mut self,
+        prepared: Result<PreparedFrame, Reject>,
+        wants: Wants,
+    ) -> Result<FrameOutput, Reject> {
+        let result = prepared.and_then(|frame| self.step_frame(frame, wants));
         match &result {
             Ok(_) => self.counters.processed += 1,
             Err(reject) => {
@@ -535,96 +553,63 @@ impl Pipeline {
         result
     }
 
-    fn process_inner(
-        &mut self,
-        camera: &Image,
-        flow: Option<&Image>,
-        wants: Wants,
-    ) -> Result<FrameOutput, Reject> {
-        let started = Instant::now();
-        // Camera: encoding, then size limits before decoding anything.
-        if !CAMERA_ENCODINGS.contains(&camera.encoding.as_str()) {
-            return Err(Reject::CameraEncoding(camera.encoding.clone()));
-        }
-        let pixels = camera.width as u64 * camera.height as u64;
-        if pixels > self.config.max_input_pixels {
-            return Err(Reject::CameraTooLarge {
-                width: camera.width,
-                height: camera.height,
-                max: self.config.max_input_pixels,
-            });
-        }
-        let rgb = image::to_rgb8(camera).map_err(Reject::CameraImage)?;
-        let stamp = camera.header.stamp;
-        if stamp.validate().is_err() {
-            return Err(Reject::BadStamp {
-                stamp_ns: stamp.to_nanos(),
-            });
-        }
-        let stamp_ns = stamp.to_nanos();
-        let size = (camera.width, camera.height);
-
-        // Does the state carry over?
+    /// Whether the state carries over to a frame at `stamp_ns` of camera size `size`: the
+    /// reset it needs, if any, and the seconds since the previous frame (0 on a reset).
+    fn continuity(
+        &self,
+        stamp_ns: i64,
+        size: (u32, u32),
+    ) -> Result<(Option<ResetCause>, f64), Reject> {
         let rt = &self.config.runtime;
-        let mut reset = None;
-        let mut dt = 0.0;
-        if let Some(last) = self.last_stamp_ns {
-            let delta_s = (stamp_ns as i128 - last as i128) as f64 * 1e-9;
-            if delta_s == 0.0 {
-                return Err(Reject::DuplicateStamp { stamp_ns });
-            }
-            if delta_s < 0.0 {
-                if -delta_s <= rt.reorder_window {
-                    return Err(Reject::OutOfOrder {
-                        stamp_ns,
-                        behind_s: -delta_s,
-                    });
-                }
-                reset = Some(ResetCause::StampBackwards);
-            } else if delta_s > rt.reset_gap {
-                reset = Some(ResetCause::Gap);
-            } else {
-                dt = delta_s;
-            }
-        }
-        if reset.is_none() && self.last_size.is_some_and(|s| s != size) {
-            reset = Some(ResetCause::SizeChange);
-        }
-        if reset.is_none() && self.reset_requested.load(Ordering::Acquire) {
-            reset = Some(ResetCause::Requested);
-        }
-
-        let (mw, mh) = (self.config.input_width, self.config.input_height);
-        let frame_values = resize::rgb_to_planar(
-            rgb.as_raw(),
-            rgb.width() as usize,
-            rgb.height() as usize,
-            mw,
-            mh,
-        );
-        // The grey frame the internal flow needs (and the next frame's previous frame).
-        let gray = match self.config.runtime.flow_source {
-            FlowSource::Topic => None,
-            _ => Gray::from_planar_rgb01(&frame_values, mw, mh).ok(),
+        let Some(last) = self.last_stamp_ns else {
+            let requested = self.reset_requested.load(Ordering::Acquire);
+            return Ok((requested.then_some(ResetCause::Requested), 0.0));
         };
-        let (flow_use, flow_field) =
-            self.choose_flow(flow, size, stamp_ns, gray.as_ref(), reset.is_some())?;
-        let flow_used = flow_field.clone();
+        let delta_s = (stamp_ns as i128 - last as i128) as f64 * 1e-9;
+        if delta_s == 0.0 {
+            return Err(Reject::DuplicateStamp { stamp_ns });
+        }
+        let reset = if delta_s < 0.0 {
+            if -delta_s <= rt.reorder_window {
+                return Err(Reject::OutOfOrder {
+                    stamp_ns,
+                    behind_s: -delta_s,
+                });
+            }
+            Some(ResetCause::StampBackwards)
+        } else if delta_s > rt.reset_gap {
+            Some(ResetCause::Gap)
+        } else if self.last_size.is_some_and(|s| s != size) {
+            Some(ResetCause::SizeChange)
+        } else if self.reset_requested.load(Ordering::Acquire) {
+            Some(ResetCause::Requested)
+        } else {
+            None
+        };
+        Ok((reset, if reset.is_some() { 0.0 } else { delta_s }))
+    }
 
+    /// The network's step on a prepared frame, then the pose and the images at the
+    /// output size.
+    fn step_frame(&mut self, frame: PreparedFrame, wants: Wants) -> Result<FrameOutput, Reject> {
+        let started = Instant::now();
+        let stamp_ns = frame.stamp.to_nanos();
+        let size = frame.input_size;
+        let (reset, dt) = self.continuity(stamp_ns, size)?;
+        let (mw, mh) = (self.config.input_width, self.config.input_height);
+        let (flow_use, flow_field) =
+            self.choose_flow(frame.flow, stamp_ns, frame.gray.as_ref(), reset.is_some())?;
+        let flow_used = flow_field.clone();
         if let Some(cause) = reset {
             self.engine.reset();
             self.frames_in_stream = 0;
-            dt = 0.0;
             if cause == ResetCause::StampBackwards {
                 // A looping bag replays the same world: start the trajectory afresh.
                 self.pose = Isometry3::identity();
             }
         }
-        if self.last_stamp_ns.is_none() {
-            dt = 0.0;
-        }
 
-        let pre_time = started.elapsed();
+        let pre_time = frame.time + started.elapsed();
         let step_started = Instant::now();
         // On error the step leaves the state as it was.
         let StepResult {
@@ -633,9 +618,9 @@ impl Pipeline {
             depth: depth_values,
         } = self
             .engine
-            .step(frame_values, flow_field.data, (mh, mw), wants)
+            .step(frame.values, flow_field.data, (mh, mw), wants)
             .map_err(Reject::Model)?;
-        self.remember_flow(gray, &flow_used, flow_use, stamp_ns);
+        self.remember_flow(frame.gray, &flow_used, flow_use, stamp_ns);
         let step_time = step_started.elapsed();
         // Counted once the step is done: a frame whose step fails leaves the stamp where
         // it was, so the next frame makes the same reset, and it is counted there.
@@ -646,54 +631,17 @@ impl Pipeline {
         }
 
         let post_started = Instant::now();
-        let motion: [f32; 6] = match pose_values.get(..6) {
-            Some(m) if m.iter().all(|v| v.is_finite()) => [m[0], m[1], m[2], m[3], m[4], m[5]],
-            _ => {
-                PipelineCounters::bump(&mut self.counters.repaired, "pose_nonfinite");
-                [0.0; 6]
-            }
-        };
-        let relative = if self.frames_in_stream == 0 {
-            Isometry3::identity()
-        } else {
-            isometry_from_motion(motion)
-        };
-        self.pose *= relative;
-        self.frames_in_stream += 1;
+        let relative = self.advance_pose(&pose_values);
         self.last_stamp_ns = Some(stamp_ns);
         self.last_size = Some(size);
-
-        let (ow, oh) = match self.config.output_size {
-            OutputSize::Model => (mw, mh),
-            OutputSize::Input => (size.0 as usize, size.1 as usize),
-        };
-        let class_ids = class_values.and_then(|ids| {
-            let ids = resize::nearest(&ids, mw, mh, ow, oh);
-            GrayImage::from_raw(ow as u32, oh as u32, ids)
-        });
-        let depth = depth_values.and_then(|d| {
-            let d = if (ow, oh) == (mw, mh) {
-                d
-            } else {
-                resize::depth_aware(
-                    &DepthMap {
-                        width: mw,
-                        height: mh,
-                        data: d,
-                    },
-                    ow,
-                    oh,
-                )
-            };
-            Float1Image::from_raw(ow as u32, oh as u32, d)
-        });
+        let (class_ids, depth) = self.images_at_output_size(size, class_values, depth_values);
         let frame_id = if self.config.image_frame.is_empty() {
-            camera.header.frame_id.clone()
+            frame.frame_id
         } else {
             self.config.image_frame.clone()
         };
         Ok(FrameOutput {
-            header: Header::new(stamp, frame_id),
+            header: Header::new(frame.stamp, frame_id),
             stamp_ns,
             input_size: size,
             reset,
@@ -710,25 +658,78 @@ impl Pipeline {
         })
     }
 
+    /// Composes the step's motion into the trajectory (a non-finite motion counted and
+    /// taken as none; a stream's first frame does not move); returns the motion.
+    fn advance_pose(&mut self, pose_values: &[f32]) -> Isometry3<f64> {
+        let motion: [f32; 6] = match pose_values.get(..6) {
+            Some(m) if m.iter().all(|v| v.is_finite()) => [m[0], m[1], m[2], m[3], m[4], m[5]],
+            _ => {
+                PipelineCounters::bump(&mut self.counters.repaired, "pose_nonfinite");
+                [0.0; 6]
+            }
+        };
+        let relative = if self.frames_in_stream == 0 {
+            Isometry3::identity()
+        } else {
+            isometry_from_motion(motion)
+        };
+        self.pose *= relative;
+        self.frames_in_stream += 1;
+        relative
+    }
+
+    /// The class ids and depth at the output size (`output_size`), from the network's.
+    fn images_at_output_size(
+        &self,
+        input_size: (u32, u32),
+        class_values: Option<Vec<u8>>,
+        depth_values: Option<Vec<f32>>,
+    ) -> (Option<GrayImage>, Option<Float1Image>) {
+        let (mw, mh) = (self.config.input_width, self.config.input_height);
+        let (ow, oh) = match self.config.output_size {
+            OutputSize::Model => (mw, mh),
+            OutputSize::Input => (input_size.0 as usize, input_size.1 as usize),
+        };
+        let class_ids = class_values.and_then(|ids| {
+            let ids = resize::nearest(&ids, mw, mh, ow, oh);
+            GrayImage::from_raw(ow as u32, oh as u32, ids)
+        });
+        let depth = depth_values.and_then(|d| {
+            let d = if (ow, oh) == (mw, mh) {
+                d
+            } else {
+                let map = DepthMap {
+                    width: mw,
+                    height: mh,
+                    data: d,
+                };
+                resize::depth_aware(&map, ow, oh)
+            };
+            Float1Image::from_raw(ow as u32, oh as u32, d)
+        });
+        (class_ids, depth)
+    }
+
     /// The frame's flow at the model's size: the topic's when it is used and usable, else
     /// computed from the previous frame (`flow_source` internal or auto), else zero.
     fn choose_flow(
         &mut self,
-        flow: Option<&Image>,
-        size: (u32, u32),
+        given: Option<Result<PreparedFlow, &'static str>>,
         stamp_ns: i64,
         gray: Option<&Gray>,
         reset: bool,
     ) -> Result<(FlowUse, FlowField), Reject> {
         let (mw, mh) = (self.config.input_width, self.config.input_height);
         let source = self.config.runtime.flow_source;
-        let given = if source == FlowSource::Internal {
-            None
-        } else {
-            flow
-        };
-        match given.map(|f| self.prepare_flow(f, size, mw, mh)) {
-            Some(Ok(field)) => return Ok((FlowUse::Given, field)),
+        // flow_source may have become internal since the frame was prepared.
+        let given = given.filter(|_| source != FlowSource::Internal);
+        match given {
+            Some(Ok(flow)) => {
+                for cause in flow.repaired {
+                    PipelineCounters::bump(&mut self.counters.repaired, cause);
+                }
+                return Ok((FlowUse::Given, flow.field));
+            }
             Some(Err(cause)) => {
                 PipelineCounters::bump(&mut self.counters.rejected, cause);
                 self.warnings.warn(
@@ -797,65 +798,5 @@ impl Pipeline {
             });
             self.prev_gray = gray;
         }
-    }
-
-    /// Decodes a flow image and brings it to the model's input size, or names why not.
-    fn prepare_flow(
-        &mut self,
-        flow: &Image,
-        camera_size: (u32, u32),
-        mw: usize,
-        mh: usize,
-    ) -> Result<FlowField, &'static str> {
-        if flow.encoding != "32FC2" {
-            return Err("flow_encoding");
-        }
-        let pixels = flow.width as u64 * flow.height as u64;
-        if pixels > self.config.max_input_pixels {
-            return Err("flow_too_large");
-        }
-        let decoded = image::to_flow(flow).map_err(|e| match e {
-            ImageError::Empty { .. } => "flow_empty",
-            ImageError::TooLarge { .. } => "flow_too_large",
-            ImageError::DataLength { .. } => "flow_data_length",
-            ImageError::StepTooSmall { .. } => "flow_step",
-            _ => "flow_invalid",
-        })?;
-        let (fw, fh) = (decoded.width() as usize, decoded.height() as usize);
-        if (fw as u32, fh as u32) != camera_size {
-            let flow_aspect = fw as f64 / fh as f64;
-            let cam_aspect = camera_size.0 as f64 / camera_size.1 as f64;
-            if (flow_aspect / cam_aspect - 1.0).abs() > FLOW_ASPECT_TOLERANCE {
-                return Err("flow_size_mismatch");
-            }
-            PipelineCounters::bump(&mut self.counters.repaired, "flow_resized");
-        }
-        // Interleaved (u, v) -> planar [2,H,W], non-finite values counted and zeroed.
-        let raw = decoded.as_raw();
-        let n = fw * fh;
-        let mut data = vec![0f32; 2 * n];
-        let mut nonfinite = 0usize;
-        for (i, uv) in raw.chunks_exact(2).enumerate() {
-            let (u, v) = (uv[0], uv[1]);
-            if u.is_finite() && v.is_finite() {
-                data[i] = u;
-                data[n + i] = v;
-            } else {
-                nonfinite += 1;
-            }
-        }
-        if nonfinite > 0 {
-            let fraction = nonfinite as f64 / n as f64;
-            if fraction > self.config.runtime.max_nonfinite_flow {
-                return Err("flow_nonfinite");
-            }
-            PipelineCounters::bump(&mut self.counters.repaired, "flow_nonfinite_zeroed");
-        }
-        let field = FlowField {
-            width: fw,
-            height: fh,
-            data,
-        };
-        Ok(resize::flow(&field, mw, mh))
     }
 }

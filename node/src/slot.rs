@@ -18,6 +18,18 @@ pub struct SlotCounters {
     pub dropped: u64,
 }
 
+impl SlotCounters {
+    /// The counts of this slot and `next`, which takes what this one gives, as one: put
+    /// into the first, taken from the second, dropped by either.
+    pub fn then(self, next: SlotCounters) -> SlotCounters {
+        SlotCounters {
+            put: self.put,
+            taken: next.taken,
+            dropped: self.dropped + next.dropped,
+        }
+    }
+}
+
 struct Inner<T> {
     item: Option<T>,
     closed: bool,
@@ -157,6 +169,22 @@ mod tests {
         assert!(c.dropped > 0);
         assert!(taken.windows(2).all(|w| w[0] < w[1]), "order kept");
         assert_eq!(slot.put(vec![]), Some(vec![]), "closed slot refuses");
+    }
+
+    #[test]
+    fn two_slots_in_a_row_count_as_one() {
+        let (first, second) = (LatestSlot::new(), LatestSlot::new());
+        for i in 0..5 {
+            first.put(i);
+            if i % 2 == 0 {
+                second.put(first.try_take().unwrap());
+            }
+        }
+        second.take_timeout(Duration::from_millis(1));
+        // Put 5; 1 and 3 replaced in the first, 0 and 2 in the second; 4 taken.
+        let c = first.counters().then(second.counters());
+        assert_eq!((c.put, c.taken, c.dropped), (5, 1, 4));
+        assert_eq!(c.put, c.taken + c.dropped);
     }
 
     #[test]

@@ -1,6 +1,8 @@
-//! The inference thread: takes the newest camera/flow pair from the slot, runs the
-//! [`Pipeline`], publishes what somebody reads and logs the frame to Rerun, until the slot
-//! is closed.
+//! The two threads behind the slot: the preparing thread takes the newest camera/flow pair,
+//! decodes and resizes it for the network ([`prepare`]) and hands it on through a second
+//! newest-wins slot; the inference thread runs the [`Pipeline`] on it, publishes what
+//! somebody reads and logs the frame to Rerun. So a frame is decoded while the one before
+//! it is in the network. Both end when the first slot is closed and drained.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -13,11 +15,19 @@ use crate::ground_truth::LiveTruth;
 use crate::lock::lock;
 use crate::outputs::{self, Frames, OutputSet, When, OUTPUTS};
 use crate::params::NodeParams;
-use crate::pipeline::{FrameOutput, Pipeline, WarnLimiter};
+use crate::pipeline::{FrameOutput, Pipeline, Reject, WarnLimiter};
+use crate::prepare::{prepare, PrepareConfig, PreparedFrame};
 use crate::sync::Paired;
 use crate::viz::{FrameLog, Visualizer};
 
-/// Starts the inference thread; it closes the Rerun log when the slot closes.
+/// A pair as the preparing thread hands it to the inference thread.
+pub(super) struct Prepared {
+    pair: Paired<Image, Image>,
+    frame: Result<PreparedFrame, Reject>,
+}
+
+/// Starts the preparing and the inference threads; the handle is the inference thread's,
+/// which ends after the preparing thread and closes the Rerun log.
 pub(super) fn spawn(
     mut pipeline: Pipeline,
     params: &NodeParams,
@@ -26,10 +36,20 @@ pub(super) fn spawn(
 ) -> anyhow::Result<std::thread::JoinHandle<()>> {
     let frames = Frames::from_params(params);
     let viz = Visualizer::start(&params.rerun, "scenefilter").context("rerun")?;
+    let preparing = {
+        let (shared, config) = (shared.clone(), pipeline.prepare_config());
+        std::thread::Builder::new()
+            .name("prepare".into())
+            .spawn(move || prepare_loop(&shared, &config))
+            .context("starting the preparing thread")?
+    };
     std::thread::Builder::new()
         .name("inference".into())
         .spawn(move || {
             inference_loop(&mut pipeline, &shared, &frames, viz.as_ref(), &truth);
+            if preparing.join().is_err() {
+                tracing::error!("the preparing thread ended abnormally");
+            }
             if let Some(viz) = viz {
                 match viz.finish() {
                     Ok(s) => {
@@ -57,6 +77,26 @@ fn log_listener_changes(before: Option<OutputSet>, now: OutputSet) {
     }
 }
 
+/// Prepares each pair the slot gives, with the runtime parameters of the moment, until the
+/// slot is closed and empty; then closes the slot to the inference thread.
+fn prepare_loop(shared: &Shared, config: &PrepareConfig) {
+    loop {
+        let Some(pair) = shared.slot.take_timeout(Duration::from_millis(100)) else {
+            if shared.slot.is_closed() {
+                break;
+            }
+            continue;
+        };
+        if !shared.sink.is_active() {
+            continue; // inactive: nothing is run or sent, the network's state is kept
+        }
+        let runtime = shared.live.runtime();
+        let frame = prepare(config, &runtime, &pair.camera, pair.flow.as_ref());
+        shared.prepared.put(Prepared { pair, frame });
+    }
+    shared.prepared.close();
+}
+
 fn inference_loop(
     pipeline: &mut Pipeline,
     shared: &Shared,
@@ -69,14 +109,16 @@ fn inference_loop(
     let mut publish_warn = WarnLimiter::new(Duration::from_secs(10));
     let mut heard: Option<OutputSet> = None;
     loop {
-        let Some(pair) = shared.slot.take_timeout(Duration::from_millis(100)) else {
-            if shared.slot.is_closed() {
+        let Some(Prepared { pair, frame }) =
+            shared.prepared.take_timeout(Duration::from_millis(100))
+        else {
+            if shared.prepared.is_closed() {
                 break;
             }
             continue;
         };
         if !shared.sink.is_active() {
-            continue; // inactive: nothing is run or sent, the network's state is kept
+            continue;
         }
         let g = shared.live.generation();
         if g != generation {
@@ -85,7 +127,7 @@ fn inference_loop(
         }
         // What to compute: the images somebody reads now.
         let built = shared.audience.read().images();
-        let result = pipeline.process(&pair.camera, pair.flow.as_ref(), built.decoders());
+        let result = pipeline.process_prepared(frame, built.decoders());
         let Ok(out) = result else {
             // Counted and logged by the pipeline; nothing is published for it.
             *lock(&shared.counters) = pipeline.counters().clone();

@@ -2,10 +2,11 @@
 //! thread, publications, `/diagnostics`, run-time parameters and clean shutdown.
 //!
 //! Threads: the DDS receive loops run on tokio and only deserialise, pair by stamp and
-//! put into the [`LatestSlot`]; they never wait on inference. One std thread takes the
-//! newest pair, runs the [`Pipeline`] and publishes. SIGINT/SIGTERM close the slot; the
-//! inference thread finishes the frame in flight, publishes it and exits, then the last
-//! diagnostics go out.
+//! put into the [`LatestSlot`]; they never wait on inference. A std thread takes the
+//! newest pair and decodes and resizes it for the network; a second takes the newest
+//! frame so prepared, runs the [`Pipeline`] and publishes (see [`inference`]).
+//! SIGINT/SIGTERM close the slot; both threads finish the frames in flight, the inference
+//! thread publishes them and exits, then the last diagnostics go out.
 //!
 //! A managed node (`managed`) starts unconfigured and is driven by the lifecycle
 //! services: configure makes the pipeline, subscriptions and publishers ([`Configured`]),
@@ -291,7 +292,7 @@ impl Configured {
         }
     }
 
-    /// Closes the slot, lets the inference thread finish the frame in flight, sends the
+    /// Closes the slot, lets the threads behind it finish the frames in flight, sends the
     /// last diagnostics; the subscriptions and publishers go with `self`.
     fn stop(self, node: &Node) -> anyhow::Result<()> {
         self.shared.slot.close();
@@ -337,6 +338,7 @@ impl Shared {
     ) -> Shared {
         Shared {
             slot: LatestSlot::new(),
+            prepared: LatestSlot::new(),
             sync: Mutex::new(Synchronizer::new(sync_config(&params.runtime))),
             diagnostics: Mutex::new(Diagnostics::new(
                 format!("{}: perception", cl.node_name),
@@ -395,7 +397,7 @@ async fn housekeeping(shared: &Shared, node: &Node, live: &LiveParams, period_s:
 fn publish_diagnostics(shared: &Shared, node: &Node) {
     let sources = Sources {
         sync: lock(&shared.sync).counters(),
-        slot: shared.slot.counters(),
+        slot: shared.slot.counters().then(shared.prepared.counters()),
         pipeline: {
             let mut c = lock(&shared.counters).clone();
             for (cause, n) in lock(&shared.receive_rejects).iter() {

@@ -14,7 +14,10 @@ use crate::sync::{Paired, Synchronizer};
 
 /// State shared between the tokio side and the inference thread.
 pub(super) struct Shared {
+    /// Paired inputs, to the preparing thread.
     pub(super) slot: LatestSlot<Paired<Image, Image>>,
+    /// Prepared frames, to the inference thread.
+    pub(super) prepared: LatestSlot<super::inference::Prepared>,
     pub(super) sync: Mutex<Synchronizer<Image, Image>>,
     pub(super) diagnostics: Mutex<Diagnostics>,
     /// The pipeline's counters as of its last frame.
