@@ -23,6 +23,7 @@ pub mod params;
 pub mod pipeline;
 pub mod prepare;
 pub mod qos;
+pub mod reject;
 pub mod slot;
 pub mod summary;
 pub mod sync;

@@ -26,7 +26,7 @@ use nalgebra::Isometry3;
 use scenefilter_data::pose::isometry_from_motion;
 use scenefilter_data::{resize, DepthMap, FlowField};
 use scenefilter_flow::{DisConfig, DisFlow, Flow, Gray};
-use scenefilter_msgs::image::{Float1Image, GrayImage, ImageError};
+use scenefilter_msgs::image::{Float1Image, GrayImage};
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_net::backend::{int_tensor_to_vec, tensor_from_vec, tensor_to_vec};
@@ -39,51 +39,7 @@ use crate::params::{
     WeightsSource,
 };
 use crate::prepare::{prepare, PrepareConfig, PreparedFlow, PreparedFrame};
-
-/// Flow whose aspect ratio differs from the camera's by more than this is not used.
-pub const FLOW_ASPECT_TOLERANCE: f64 = 0.02;
-
-/// Why a frame produced no output.
-#[derive(Debug, thiserror::Error)]
-pub enum Reject {
-    #[error("camera image: encoding `{0}` is not rgb8, bgr8, rgba8 or bgra8")]
-    CameraEncoding(String),
-    #[error("camera image: {0}")]
-    CameraImage(ImageError),
-    #[error("camera image: {width}x{height} exceeds max_input_pixels {max}")]
-    CameraTooLarge { width: u32, height: u32, max: u64 },
-    #[error("camera image: stamp {stamp_ns} ns is not valid")]
-    BadStamp { stamp_ns: i64 },
-    #[error("camera image: stamp {stamp_ns} ns repeats the previous frame's")]
-    DuplicateStamp { stamp_ns: i64 },
-    #[error("camera image: stamp {stamp_ns} ns is {behind_s:.3} s before the previous frame's (out of order)")]
-    OutOfOrder { stamp_ns: i64, behind_s: f64 },
-    #[error("flow image unusable and missing_flow is skip: {0}")]
-    FlowSkipped(&'static str),
-    #[error("model: {0}")]
-    Model(ModelError),
-}
-
-impl Reject {
-    /// Short name of the cause, used as the diagnostics key.
-    pub fn cause(&self) -> &'static str {
-        match self {
-            Reject::CameraEncoding(_) => "camera_encoding",
-            Reject::CameraImage(ImageError::UnknownEncoding(_)) => "camera_encoding",
-            Reject::CameraImage(ImageError::Empty { .. }) => "camera_empty",
-            Reject::CameraImage(ImageError::TooLarge { .. }) => "camera_too_large",
-            Reject::CameraImage(ImageError::DataLength { .. }) => "camera_data_length",
-            Reject::CameraImage(ImageError::StepTooSmall { .. }) => "camera_step",
-            Reject::CameraImage(_) => "camera_invalid",
-            Reject::CameraTooLarge { .. } => "camera_too_large",
-            Reject::BadStamp { .. } => "bad_stamp",
-            Reject::DuplicateStamp { .. } => "duplicate_stamp",
-            Reject::OutOfOrder { .. } => "out_of_order",
-            Reject::FlowSkipped(_) => "flow_unusable_skipped",
-            Reject::Model(_) => "model_error",
-        }
-    }
-}
+pub use crate::reject::Reject;
 
 /// Why the recurrent state was reset before a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -19,7 +19,10 @@ use scenefilter_msgs::image::{self, ImageError, Layout};
 use scenefilter_msgs::sensor_msgs::Image;
 
 use crate::params::{FlowSource, RuntimeParams};
-use crate::pipeline::{Reject, FLOW_ASPECT_TOLERANCE};
+use crate::reject::Reject;
+
+/// Flow whose aspect ratio differs from the camera's by more than this is not used.
+pub const FLOW_ASPECT_TOLERANCE: f64 = 0.02;
 
 /// The camera encodings the node accepts: bytes per pixel, and where red, green and blue
 /// lie in a pixel.

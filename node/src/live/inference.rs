@@ -10,21 +10,15 @@ use std::time::Duration;
 use anyhow::Context as _;
 use scenefilter_msgs::sensor_msgs::Image;
 
-use super::shared::Shared;
+use super::shared::{Prepared, Shared};
 use crate::ground_truth::LiveTruth;
 use crate::lock::lock;
 use crate::outputs::{self, Frames, OutputSet, When, OUTPUTS};
 use crate::params::NodeParams;
-use crate::pipeline::{FrameOutput, Pipeline, Reject, WarnLimiter};
-use crate::prepare::{prepare, PrepareConfig, PreparedFrame};
+use crate::pipeline::{FrameOutput, Pipeline, WarnLimiter};
+use crate::prepare::{prepare, PrepareConfig};
 use crate::sync::Paired;
 use crate::viz::{FrameLog, Visualizer};
-
-/// A pair as the preparing thread hands it to the inference thread.
-pub(super) struct Prepared {
-    pair: Paired<Image, Image>,
-    frame: Result<PreparedFrame, Reject>,
-}
 
 /// Starts the preparing and the inference threads; the handle is the inference thread's,
 /// which ends after the preparing thread and closes the Rerun log.

@@ -9,15 +9,23 @@ use super::param_services::LiveParams;
 use super::sink::{Audience, DdsSink};
 use crate::diagnostics::Diagnostics;
 use crate::pipeline::PipelineCounters;
+use crate::prepare::PreparedFrame;
+use crate::reject::Reject;
 use crate::slot::LatestSlot;
 use crate::sync::{Paired, Synchronizer};
+
+/// A pair as the preparing thread hands it to the inference thread.
+pub(super) struct Prepared {
+    pub(super) pair: Paired<Image, Image>,
+    pub(super) frame: Result<PreparedFrame, Reject>,
+}
 
 /// State shared between the tokio side and the inference thread.
 pub(super) struct Shared {
     /// Paired inputs, to the preparing thread.
     pub(super) slot: LatestSlot<Paired<Image, Image>>,
     /// Prepared frames, to the inference thread.
-    pub(super) prepared: LatestSlot<super::inference::Prepared>,
+    pub(super) prepared: LatestSlot<Prepared>,
     pub(super) sync: Mutex<Synchronizer<Image, Image>>,
     pub(super) diagnostics: Mutex<Diagnostics>,
     /// The pipeline's counters as of its last frame.
