@@ -14,15 +14,22 @@ pub fn inside() -> bool {
     std::env::var_os(NETNS_MARKER).is_some()
 }
 
-/// `exe args...` in a new network namespace with `lo` up, marked as inside it and with
-/// ROS 2 discovery limited to the host.
+/// Brings `lo` up and lets it carry multicast (a route for 224.0.0.0/4), so RustDDS joins
+/// its discovery group on loopback and, at exit, leaves it without an error. Multicast on
+/// `lo` of a private namespace stays inside it; should the route fail, `lo` is still up.
+const SETUP_LOOPBACK: &str =
+    "ip link set lo up && { ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || true; }";
+
+/// `exe args...` in a new network namespace with `lo` up (see [`SETUP_LOOPBACK`]), marked as
+/// inside it and with ROS 2 discovery limited to the host.
 pub fn command<I, S>(exe: &Path, args: I) -> Command
 where
     I: IntoIterator<Item = S>,
     S: AsRef<OsStr>,
 {
     let mut cmd = Command::new("unshare");
-    cmd.args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
+    let script = format!("{SETUP_LOOPBACK} && exec \"$0\" \"$@\"");
+    cmd.args(["-n", "sh", "-c", &script])
         .arg(exe)
         .args(args)
         .env(NETNS_MARKER, "1")
