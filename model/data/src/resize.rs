@@ -28,22 +28,43 @@ fn nearest_taps(src: usize, dst: usize) -> Vec<usize> {
 
 /// Bilinear resize of one row-major plane.
 pub fn bilinear(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(dw * dh);
+    bilinear_into(
+        &mut out,
+        (sw, sh),
+        (dw, dh),
+        |y| &src[y * sw..(y + 1) * sw],
+        |r, x| r[x],
+    );
+    out
+}
+
+/// Appends the `dw` x `dh` bilinear resize of a `sw` x `sh` image to `out`: `row(y)` is
+/// where row `y` starts, `at(row, x)` the value of column `x` in it. The same size is a
+/// plain copy of the values.
+fn bilinear_into<'a, R: ?Sized + 'a>(
+    out: &mut Vec<f32>,
+    (sw, sh): (usize, usize),
+    (dw, dh): (usize, usize),
+    row: impl Fn(usize) -> &'a R,
+    at: impl Fn(&R, usize) -> f32,
+) {
     if sw == dw && sh == dh {
-        return src.to_vec();
+        for y in 0..sh {
+            let r = row(y);
+            out.extend((0..sw).map(|x| at(r, x)));
+        }
+        return;
     }
     let xs = bilinear_taps(sw, dw);
-    let ys = bilinear_taps(sh, dh);
-    let mut out = Vec::with_capacity(dw * dh);
-    for &(y0, y1, wy) in &ys {
-        let r0 = &src[y0 * sw..(y0 + 1) * sw];
-        let r1 = &src[y1 * sw..(y1 + 1) * sw];
+    for (y0, y1, wy) in bilinear_taps(sh, dh) {
+        let (r0, r1) = (row(y0), row(y1));
         for &(x0, x1, wx) in &xs {
-            let top = r0[x0] + (r0[x1] - r0[x0]) * wx;
-            let bottom = r1[x0] + (r1[x1] - r1[x0]) * wx;
+            let top = at(r0, x0) + (at(r0, x1) - at(r0, x0)) * wx;
+            let bottom = at(r1, x0) + (at(r1, x1) - at(r1, x0)) * wx;
             out.push(top + (bottom - top) * wy);
         }
     }
-    out
 }
 
 /// Nearest-neighbour resize of one row-major plane of any copyable values.
@@ -155,26 +176,10 @@ pub fn interleaved_to_planar(
         bytes.len()
     );
     let mut out = Vec::with_capacity(3 * dw * dh);
-    let same = sw == dw && sh == dh;
-    let (xs, ys) = (bilinear_taps(sw, dw), bilinear_taps(sh, dh));
     for offset in layout.rgb_offsets {
         let row = |y: usize| &bytes[y * layout.row_stride + offset..];
         let at = |r: &[u8], x: usize| r[x * layout.pixel_stride] as f32 / 255.0;
-        if same {
-            for y in 0..sh {
-                let r = row(y);
-                out.extend((0..sw).map(|x| at(r, x)));
-            }
-            continue;
-        }
-        for &(y0, y1, wy) in &ys {
-            let (r0, r1) = (row(y0), row(y1));
-            for &(x0, x1, wx) in &xs {
-                let top = at(r0, x0) + (at(r0, x1) - at(r0, x0)) * wx;
-                let bottom = at(r1, x0) + (at(r1, x1) - at(r1, x0)) * wx;
-                out.push(top + (bottom - top) * wy);
-            }
-        }
+        bilinear_into(&mut out, (sw, sh), (dw, dh), row, at);
     }
     out
 }
