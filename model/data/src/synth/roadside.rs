@@ -67,7 +67,7 @@ impl Scene {
     fn building(&mut self, rng: &mut ChaCha8Rng, s: f64, len: f64, side: f64, mats: &PlotMats) {
         let walk_out = self.walk_out();
         let depth = rng.random_range(8.0..16.0);
-        let setback = if rng.random_bool(0.4) {
+        let setback = if rng.random_bool(self.style.flush_facade_prob) {
             rng.random_range(0.0..0.6)
         } else {
             rng.random_range(1.5..6.0)

@@ -9,7 +9,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::color::{jitter, rgb};
+use super::color::{hsv, jitter, rgb};
 use super::towns::{town_character, TimeOfDay};
 use crate::carla;
 
@@ -49,6 +49,8 @@ pub struct TownStyle {
     pub foliage: [f32; 3],
     pub building_height: (f64, f64),
     pub building_prob: f64,
+    /// Probability that a building stands at the back of the sidewalk (set back < 0.6 m).
+    pub flush_facade_prob: f64,
     pub tree_prob: f64,
     pub lanes_per_side: usize,
     pub parking: bool,
@@ -145,6 +147,7 @@ pub fn town_style(town: u32) -> TownStyle {
         foliage: jitter(&mut rng, rgb(60, 105, 40), 0.2),
         building_height: t.building_height,
         building_prob: t.building_prob,
+        flush_facade_prob: 0.4,
         tree_prob: t.tree_prob,
         lanes_per_side: t.lanes_per_side,
         parking: t.parking,
@@ -274,7 +277,43 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
         *c = jitter(rng, *c, 0.12);
     }
     randomise(&mut st, rng);
+    widen_city(&mut st, rng);
     st
+}
+
+/// Wider than the town's own character, so that CARLA's streets are inside the
+/// distribution: taller and denser blocks standing closer to the road (CARLA's frames are
+/// 31 % building and 8 % sky, the town characters alone gave 15 % and 22 %), and on some
+/// sequences facade, glass, foliage and asphalt colours drawn from ranges wider than the
+/// town's palette (muted facades of any hue, pale mirrored glass, yellow- to blue-green
+/// leaves, asphalt from near black to pale grey).
+fn widen_city(st: &mut TownStyle, rng: &mut ChaCha8Rng) {
+    let taller = rng.random_range(1.1..2.0);
+    st.building_height = (st.building_height.0 * taller, st.building_height.1 * taller);
+    st.building_prob = (st.building_prob * rng.random_range(1.1..1.4)).min(0.95);
+    st.park_prob *= rng.random_range(0.4..1.0);
+    st.flush_facade_prob = rng.random_range(0.35..0.8);
+    if rng.random_bool(0.4) {
+        for c in st.buildings.iter_mut() {
+            let hue = rng.random_range(0.0..360.0);
+            *c = hsv(hue, rng.random_range(0.0..0.4), rng.random_range(0.3..0.92));
+        }
+    }
+    if rng.random_bool(0.35) {
+        // Curtain walls of pale glass that mirror the sky.
+        let hue = rng.random_range(180.0..225.0);
+        st.glass = hsv(hue, rng.random_range(0.1..0.4), rng.random_range(0.45..0.8));
+        st.facade_kinds[rng.random_range(0..4)] = 2;
+    }
+    if rng.random_bool(0.4) {
+        let hue = rng.random_range(65.0..150.0);
+        st.foliage = hsv(hue, rng.random_range(0.3..0.75), rng.random_range(0.2..0.6));
+    }
+    if rng.random_bool(0.5) {
+        let v = rng.random_range(0.55f32..1.45);
+        st.road = st.road.map(|c| (c * v).clamp(0.0, 1.0));
+        st.sidewalk = jitter(rng, st.sidewalk, 0.2);
+    }
 }
 
 /// Domain randomisation beyond CARLA's weathers: light colour, clouds, rain, night lights,

@@ -36,3 +36,14 @@ fn near_clipping_keeps_the_visible_part() {
         .iter()
         .all(|(p, _)| p.iter().all(|q| q.x >= NEAR - 1e-12)));
 }
+
+#[test]
+fn hsv_primaries_and_greys() {
+    use super::color::hsv;
+    let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+    assert!(close(hsv(0.0, 1.0, 1.0), [1.0, 0.0, 0.0]));
+    assert!(close(hsv(120.0, 1.0, 0.5), [0.0, 0.5, 0.0]));
+    assert!(close(hsv(240.0, 1.0, 1.0), [0.0, 0.0, 1.0]));
+    assert!(close(hsv(-60.0, 1.0, 1.0), [1.0, 0.0, 1.0]));
+    assert!(close(hsv(77.0, 0.0, 0.3), [0.3, 0.3, 0.3]));
+}
