@@ -2,7 +2,8 @@
 //! CARLA palette, depth as `32FC1` metres or `16UC1` millimetres (REP-118, the
 //! `depth_encoding` parameter), `PoseStamped` and `Odometry` in the
 //! odom frame with the camera as child (REP-105), the twist from the relative motion over
-//! dt, and the `odom -> camera_link` transform.
+//! dt, the `odom -> camera_link` transform, and the `32FC2` optical flow the network ran
+//! with (the topic's or its own, at the model's input size).
 //!
 //! [`OUTPUTS`] describes every output once (name, type, QoS, when it is made); live mode
 //! publishes them to DDS and offline mode writes them to a bag, both through [`deliver`]
@@ -42,7 +43,7 @@ impl Frames {
     }
 }
 
-/// The node's outputs: the six of each frame, then `/diagnostics`.
+/// The node's outputs: the seven of each frame, then `/diagnostics`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Output {
     Segmentation,
@@ -51,6 +52,8 @@ pub enum Output {
     Pose,
     Odom,
     Tf,
+    /// The flow the network ran with, for looking at (the internal flow above all).
+    FlowUsed,
     Diagnostics,
 }
 
@@ -126,7 +129,7 @@ pub struct OutputSpec {
 }
 
 /// The node's outputs: the one description live and offline mode both build from.
-pub const OUTPUTS: [OutputSpec; 7] = [
+pub const OUTPUTS: [OutputSpec; 8] = [
     OutputSpec {
         output: Output::Segmentation,
         name: "segmentation",
@@ -176,6 +179,14 @@ pub const OUTPUTS: [OutputSpec; 7] = [
         topic: |p| &p.tf_topic,
     },
     OutputSpec {
+        output: Output::FlowUsed,
+        name: "optical_flow",
+        kind: Kind::Image,
+        qos: QosClass::Image,
+        when: When::Read,
+        topic: |p| &p.flow_used_topic,
+    },
+    OutputSpec {
         output: Output::Diagnostics,
         name: "diagnostics",
         kind: Kind::DiagnosticArray,
@@ -194,18 +205,22 @@ impl Output {
 
 /// A set of outputs: those somebody reads, those to build.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct OutputSet(u8);
+pub struct OutputSet(u16);
 
 impl OutputSet {
     pub const NONE: OutputSet = OutputSet(0);
     pub const ALL: OutputSet = OutputSet((1 << OUTPUTS.len()) - 1);
 
     pub fn contains(self, o: Output) -> bool {
-        self.0 & (1 << o as u8) != 0
+        self.0 & (1 << o as u16) != 0
     }
 
     pub fn with(self, o: Output) -> OutputSet {
-        OutputSet(self.0 | (1 << o as u8))
+        OutputSet(self.0 | (1 << o as u16))
+    }
+
+    pub fn without(self, o: Output) -> OutputSet {
+        OutputSet(self.0 & !(1 << o as u16))
     }
 
     /// The outputs built only when read ([`When::Read`]) that are in the set.
@@ -267,6 +282,7 @@ pub struct OutputMessages {
     pub segmentation: Option<Image>,
     pub segmentation_color: Option<Image>,
     pub depth: Option<Image>,
+    pub flow_used: Option<Image>,
     pub pose: PoseStamped,
     pub odom: Odometry,
     pub tf: TFMessage,
@@ -280,6 +296,7 @@ impl OutputMessages {
             (Output::Segmentation, self.segmentation),
             (Output::SegmentationColor, self.segmentation_color),
             (Output::Depth, self.depth),
+            (Output::FlowUsed, self.flow_used),
         ]
         .into_iter()
         .filter_map(|(o, m)| m.map(|m| (o, m)))
@@ -381,6 +398,26 @@ pub fn depth_image(
     })
 }
 
+/// `32FC2` (u, v) pixel pairs of the flow the network ran with, at the model's input size.
+pub fn flow_used_image(out: &FrameOutput) -> Option<Result<Image, ImageError>> {
+    out.flow_used.as_ref().map(|f| {
+        let n = f.width * f.height;
+        let (u, v) = f.data.split_at(n);
+        let pairs = u.iter().zip(v).flat_map(|(&u, &v)| [u, v]).collect();
+        match image::FlowImage::from_raw(f.width as u32, f.height as u32, pairs) {
+            Some(buf) => image::encode(
+                out.header.clone(),
+                image::BufferRef::Flow(&buf),
+                image::EncodeOptions::new(image::Encoding::F32C2),
+            ),
+            None => Err(ImageError::Empty {
+                width: f.width as u32,
+                height: f.height as u32,
+            }),
+        }
+    })
+}
+
 /// Metres to REP-118 `16UC1` millimetres: 0 (no reading) unless finite and positive.
 fn millimetres(metres: f32) -> u16 {
     if metres.is_finite() && metres > 0.0 {
@@ -426,6 +463,11 @@ pub fn build(
         } else {
             None
         },
+        flow_used: if wants.contains(Output::FlowUsed) {
+            flow_used_image(out).transpose()?
+        } else {
+            None
+        },
         pose: PoseStamped {
             header: state_header.clone(),
             pose: (&out.pose).into(),
@@ -457,7 +499,7 @@ mod tests {
             assert_eq!(spec.output as usize, i, "{}", spec.name);
         }
         assert_eq!(OutputSet::ALL.images_left_out(), 0);
-        assert_eq!(OutputSet::NONE.images_left_out(), 3);
+        assert_eq!(OutputSet::NONE.images_left_out(), 4);
     }
 
     #[test]

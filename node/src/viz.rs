@@ -11,8 +11,9 @@ pub use scenefilter_viz::*;
 
 use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 
-/// The log of a frame the pipeline processed: its segmentation, depth and pose, the step
-/// time as `metrics/step_ms`; `rgb` is the camera frame it came from, if kept.
+/// The log of a frame the pipeline processed: its segmentation, depth, pose and the flow it
+/// ran with, the step time as `metrics/step_ms`; `rgb` is the camera frame it came from, if
+/// kept.
 pub fn frame_log(
     out: &crate::pipeline::FrameOutput,
     frame_index: u64,
@@ -27,6 +28,14 @@ pub fn frame_log(
             width: d.width(),
             height: d.height(),
             data: d.as_raw().clone(),
+        }),
+        flow_rgb: out.flow_used.as_ref().map(|f| {
+            let (u, v) = f.data.split_at(f.width * f.height);
+            Plane {
+                width: f.width as u32,
+                height: f.height as u32,
+                data: scenefilter_data::synth::flow_rgb(u, v),
+            }
         }),
         pose: Some(out.pose),
         scalars: vec![("step_ms".into(), out.step_time.as_secs_f64() * 1e3)],

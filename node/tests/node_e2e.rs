@@ -22,6 +22,7 @@ use scenefilter_tests::{in_private_netns, loopback_context};
 const DOMAIN: u16 = 77;
 const W: u32 = 64;
 const H: u32 = 32;
+const FLOW_USED: &str = "/scenefilter/optical_flow";
 
 #[test]
 fn node_end_to_end_over_loopback() {
@@ -48,6 +49,7 @@ async fn exchange() {
     let mut node = spin_node(&ctx, "/e2e", "player");
     let rx = Arc::new(Mutex::new(Outputs::default()));
     Outputs::subscribe_all(&mut node, &rx, 50);
+    Outputs::subscribe_image(&mut node, &rx, FLOW_USED, 50);
     let cam_pub = publisher::<Image>(&mut node, "/camera/image_raw", &reliable(50));
     let flow_pub = publisher::<Image>(&mut node, "/camera/optical_flow", &reliable(50));
     tokio::time::timeout(Duration::from_secs(60), async {
@@ -201,6 +203,34 @@ async fn exchange() {
             assert_eq!(img.header.frame_id, "camera_optical_frame");
             image::decode(img).expect("a well-formed image");
         }
+    }
+    // The flow the network ran with, at the model's 64x32: the topic's (2, 0) px; a stream's
+    // first frame (stamp 0, at the start and after the loop) may run with zero flow instead.
+    let flows = &r.images[FLOW_USED];
+    let stamps: BTreeSet<(i32, u32)> = flows
+        .iter()
+        .map(|i| (i.header.stamp.sec, i.header.stamp.nanosec))
+        .collect();
+    let want: BTreeSet<(i32, u32)> = expect.iter().map(|t| (t.sec, t.nanosec)).collect();
+    assert_eq!(stamps, want, "{FLOW_USED} stamps");
+    for img in flows {
+        assert_eq!(
+            (img.encoding.as_str(), img.width, img.height),
+            ("32FC2", W, H)
+        );
+        let f = image::to_flow(img).expect("a well-formed 32FC2 image");
+        let first = img.header.stamp == stamp(0) && f.pixels().all(|p| p.0 == [0.0, 0.0]);
+        let want = if first { [0.0, 0.0] } else { [2.0, 0.0] };
+        let odd: BTreeSet<String> = f
+            .pixels()
+            .filter(|p| p.0 != want)
+            .map(|p| format!("{:?}", p.0))
+            .collect();
+        assert!(
+            odd.is_empty(),
+            "{FLOW_USED} at {:?}: not {want:?} but {odd:?}",
+            img.header.stamp
+        );
     }
     for o in &r.odoms {
         assert_eq!(

@@ -89,7 +89,7 @@ fn rclpy_sees_the_graph_parameters_reset_and_every_output() {
     let summary = peer(DOMAIN, "graph", &args);
     stop(node);
     assert!(
-        summary["graph"]["publishers"].as_u64().unwrap() >= 7,
+        summary["graph"]["publishers"].as_u64().unwrap() >= 8,
         "{summary}"
     );
     assert!(summary["parameters"].as_u64().unwrap() >= 40, "{summary}");

@@ -39,6 +39,11 @@ fn saved_recording_holds_every_entity() {
                 height: h,
                 data: vec![5.0 + i as f32; (w * h) as usize],
             }),
+            flow_rgb: Some(Plane {
+                width: 2 * w,
+                height: 2 * h,
+                data: vec![200; (4 * w * h * 3) as usize],
+            }),
             ground_truth_segmentation: Some(Plane {
                 width: w,
                 height: h,
@@ -87,6 +92,7 @@ fn saved_recording_holds_every_entity() {
             "--ground-truth",
             "--ground-truth-images",
             "--ground-truth-scalars",
+            "--flow",
         ])
         .output()
         .expect("python3 (with rerun-sdk==0.36.*, see tests/requirements.txt)");
@@ -102,6 +108,7 @@ fn saved_recording_holds_every_entity() {
         "{text}"
     );
     assert!(text.contains("ok pinhole [(16.0, 8.0)]"), "{text}");
+    assert!(text.contains("ok /flow: 6 rows"), "{text}");
 }
 
 #[test]

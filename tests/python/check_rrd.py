@@ -1,7 +1,7 @@
 """Independent check of a scenefilter .rrd with the rerun-sdk Python package (0.36).
 
 Usage: python3 tests/python/check_rrd.py FILE.rrd MIN_FRAMES [--ground-truth]
-           [--ground-truth-images] [--ground-truth-scalars] [--no-prediction]
+           [--ground-truth-images] [--ground-truth-scalars] [--no-prediction] [--flow]
 
 Asserts that the recording holds the entities scenefilter logs, each with the archetype
 components it should have, on the `frame` and `ros_time` timelines, with at least
@@ -14,6 +14,7 @@ and metrics/position_error_m have MIN_FRAMES values each, in range.
   --ground-truth-scalars  the per-frame scores against ground truth
   --no-prediction         a bag looked at without the network (bag_replay --rerun): no
                           predicted segmentation, depth, trajectory or metrics
+  --flow                  flow (Image): the flow the network ran with, on the colour wheel
 
 Prints one line per entity and exits non-zero listing every missing piece.
 """
@@ -35,6 +36,7 @@ PREDICTION = {
     "/world/camera/depth": (["DepthImage:buffer", "DepthImage:format", "DepthImage:meter"], False),
     "/world/trajectory/predicted": (["LineStrips3D:strips"], False),
 }
+FLOW = {"/flow": (["Image:buffer", "Image:format"], False)}
 GROUND_TRUTH = {"/world/trajectory/ground_truth": (["LineStrips3D:strips"], False)}
 GROUND_TRUTH_IMAGES = {
     "/world/camera/ground_truth/segmentation": (["SegmentationImage:buffer", "SegmentationImage:format"], False),
@@ -51,13 +53,16 @@ GROUND_TRUTH_SCALARS = {
 def main() -> int:
     path, min_frames = sys.argv[1], int(sys.argv[2])
     flags = set(sys.argv[3:])
-    known = {"--ground-truth", "--ground-truth-images", "--ground-truth-scalars", "--no-prediction"}
+    known = {"--ground-truth", "--ground-truth-images", "--ground-truth-scalars", "--no-prediction",
+             "--flow"}
     if flags - known:
         print(f"unknown flags {sorted(flags - known)}; known: {sorted(known)}")
         return 2
     expected = {**WORLD, **CAMERA}
     if "--no-prediction" not in flags:
         expected.update(PREDICTION)
+    if "--flow" in flags:
+        expected.update(FLOW)
     if "--ground-truth" in flags:
         expected.update(GROUND_TRUTH)
     if "--ground-truth-images" in flags:

@@ -11,6 +11,7 @@
 //! | `world/camera/image` | Image, RGB |
 //! | `world/camera/segmentation`, `world/camera/depth` | SegmentationImage, DepthImage (metres): predictions |
 //! | `world/camera/ground_truth/segmentation`, `.../depth` | the same for the ground truth |
+//! | `flow` | Image, RGB: the optical flow the network ran with, on the colour wheel, at the model's input size (a 2D view: not under the camera's pinhole, whose size is the outputs') |
 //! | `world/trajectory/predicted`, `world/trajectory/ground_truth` | LineStrips3D, growing |
 //! | `metrics/NAME` | Scalars |
 //!
@@ -118,6 +119,8 @@ pub struct FrameLog {
     pub segmentation: Option<Plane<u8>>,
     /// Predicted depth in metres.
     pub depth_m: Option<Plane<f32>>,
+    /// The optical flow the network ran with, as RGB on the colour wheel.
+    pub flow_rgb: Option<Plane<u8>>,
     /// Ground-truth class ids.
     pub ground_truth_segmentation: Option<Plane<u8>>,
     /// Ground-truth depth in metres.
@@ -371,12 +374,11 @@ mod backend {
                 )
                 .map_err(err)?;
             }
-            if let Some(rgb) = f.rgb {
-                rec.log(
-                    "world/camera/image",
-                    &Image::from_rgb24(rgb.data, [rgb.width, rgb.height]),
-                )
-                .map_err(err)?;
+            for (path, rgb) in [("world/camera/image", f.rgb), ("flow", f.flow_rgb)] {
+                if let Some(rgb) = rgb {
+                    rec.log(path, &Image::from_rgb24(rgb.data, [rgb.width, rgb.height]))
+                        .map_err(err)?;
+                }
             }
             for (path, seg) in [
                 ("world/camera/segmentation", f.segmentation),

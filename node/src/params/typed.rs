@@ -182,6 +182,8 @@ pub struct NodeParams {
     pub segmentation_topic: String,
     pub segmentation_color_topic: String,
     pub depth_topic: String,
+    /// The flow the network ran with (`flow_used_topic`).
+    pub flow_used_topic: String,
     pub depth_encoding: DepthEncoding,
     pub pose_topic: String,
     pub odom_topic: String,
@@ -387,6 +389,7 @@ impl NodeParams {
             segmentation_topic: p.str("segmentation_topic"),
             segmentation_color_topic: p.str("segmentation_color_topic"),
             depth_topic: p.str("depth_topic"),
+            flow_used_topic: p.str("flow_used_topic"),
             depth_encoding: DepthEncoding::parse(&p.str("depth_encoding")).ok_or_else(|| {
                 invalid(
                     "depth_encoding",

@@ -116,6 +116,7 @@ pub fn specs() -> Vec<ParamSpec> {
         spec("segmentation_topic", s("~/segmentation"), false, "mono8 class ids"),
         spec("segmentation_color_topic", s("~/segmentation/color"), false, "rgb8, CARLA palette"),
         spec("depth_topic", s("~/depth"), false, "depth image, in depth_encoding"),
+        spec("flow_used_topic", s("~/optical_flow"), false, "32FC2 flow the network ran with (flow_topic's or internal), pixels of the model's input grid; built only while read"),
         spec("depth_encoding", s("32FC1"), false, "depth as REP-118 has it: 32FC1 (metres) | 16UC1 (millimetres, 0 = no reading; half the bytes)"),
         spec("pose_topic", s("~/pose"), false, "geometry_msgs/PoseStamped in odom_frame"),
         spec("odom_topic", s("~/odom"), false, "nav_msgs/Odometry odom_frame -> camera_frame"),

@@ -46,6 +46,7 @@ PUBLISHERS = {
     "/scenefilter/segmentation": "sensor_msgs/msg/Image",
     "/scenefilter/segmentation/color": "sensor_msgs/msg/Image",
     "/scenefilter/depth": "sensor_msgs/msg/Image",
+    "/scenefilter/optical_flow": "sensor_msgs/msg/Image",
     "/scenefilter/pose": "geometry_msgs/msg/PoseStamped",
     "/scenefilter/odom": "nav_msgs/msg/Odometry",
     "/tf": "tf2_msgs/msg/TFMessage",

@@ -77,7 +77,7 @@ pub use crate::carla::{flow_valid_path, read_flow_valid};
 pub use config::{SynthConfig, SynthFrame, SynthSequence};
 pub use generate::generate_sequence;
 pub use heldout::sequence_style_in;
-pub use pictures::{contact_sheet, flow_color, sequence_grid};
+pub use pictures::{contact_sheet, flow_color, flow_rgb, sequence_grid};
 pub use route::Manoeuvre;
 pub use stats::{ClassShares, RotationStats, CARLA_SHARES};
 pub use style::{sequence_style, town_style, StyleFamily, TownStyle};

@@ -3,6 +3,7 @@
 
 use image::{Rgb, RgbImage};
 
+use super::color::hsv;
 use super::frame::to_u8;
 use crate::carla::{self, DEPTH_FAR_PLANE_M};
 
@@ -10,20 +11,27 @@ use crate::carla::{self, DEPTH_FAR_PLANE_M};
 /// magnitude relative to `max_mag`).
 pub fn flow_color(u: f32, v: f32, max_mag: f32) -> [u8; 3] {
     let mag = (u * u + v * v).sqrt() / max_mag.max(1e-6);
-    let hue = (v.atan2(u) / std::f32::consts::TAU + 1.0).rem_euclid(1.0) * 6.0;
-    let s = mag.min(1.0);
-    let c = s;
-    let x = c * (1.0 - ((hue % 2.0) - 1.0).abs());
-    let (r, g, b) = match hue as u32 {
-        0 => (c, x, 0.0),
-        1 => (x, c, 0.0),
-        2 => (0.0, c, x),
-        3 => (0.0, x, c),
-        4 => (x, 0.0, c),
-        _ => (c, 0.0, x),
-    };
-    let m = 1.0 - s;
-    [r + m, g + m, b + m].map(to_u8)
+    hsv(v.atan2(u).to_degrees(), mag.min(1.0), 1.0).map(to_u8)
+}
+
+/// The colour scale of a flow picture: the 98th percentile of `mags`, at least 1 px, so a
+/// few huge vectors near the camera do not wash out the rest.
+fn flow_scale(mut mags: Vec<f32>) -> f32 {
+    mags.sort_by(f32::total_cmp);
+    mags.get(mags.len() * 98 / 100)
+        .copied()
+        .unwrap_or(1.0)
+        .max(1.0)
+}
+
+/// Planar flow (`u` then `v` planes, pixels) as interleaved RGB on the colour wheel of
+/// [`flow_color`], scaled to its own 98th-percentile magnitude.
+pub fn flow_rgb(u: &[f32], v: &[f32]) -> Vec<u8> {
+    let max = flow_scale(u.iter().zip(v).map(|(a, b)| a.hypot(*b)).collect());
+    u.iter()
+        .zip(v)
+        .flat_map(|(&a, &b)| flow_color(a, b, max))
+        .collect()
 }
 
 /// A contact sheet of a sequence read by [`carla::read_sequence`]: one row per frame
@@ -40,24 +48,17 @@ pub fn contact_sheet(seq: &carla::Sequence, max_frames: usize, tile_width: usize
         (rows * th + (rows.saturating_sub(1)) * gap) as u32,
         Rgb([255, 255, 255]),
     );
-    // Colour scale: the 98th percentile of flow magnitudes, so a few huge vectors near the
-    // camera do not wash out the rest.
-    let mut mags: Vec<f32> = seq
-        .frames
-        .iter()
-        .flat_map(|f| {
-            let n = f.flow.width * f.flow.height;
-            (0..n)
-                .step_by(7)
-                .map(move |i| f.flow.data[i].hypot(f.flow.data[n + i]))
-        })
-        .collect();
-    mags.sort_by(f32::total_cmp);
-    let max_flow = mags
-        .get(mags.len() * 98 / 100)
-        .copied()
-        .unwrap_or(1.0)
-        .max(1.0);
+    let max_flow = flow_scale(
+        seq.frames
+            .iter()
+            .flat_map(|f| {
+                let n = f.flow.width * f.flow.height;
+                (0..n)
+                    .step_by(7)
+                    .map(move |i| f.flow.data[i].hypot(f.flow.data[n + i]))
+            })
+            .collect(),
+    );
     for (r, f) in seq.frames.iter().take(rows).enumerate() {
         for y in 0..th {
             for x in 0..tw {

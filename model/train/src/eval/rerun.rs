@@ -71,6 +71,10 @@ pub fn log_sequence(
                 height: h as u32,
                 data: pred.depth_m[px.clone()].to_vec(),
             }),
+            flow_rgb: {
+                let (u, v) = clip.flows[2 * f * n..2 * (f + 1) * n].split_at(n);
+                Some(plane(scenefilter_data::synth::flow_rgb(u, v)))
+            },
             ground_truth_segmentation: Some(plane(clip.class_ids[px.clone()].to_vec())),
             ground_truth_depth_m: Some(Plane {
                 width: w as u32,
