@@ -76,7 +76,8 @@ rm -rf "$WORK"
 if [ -n "$NEW_STAGE" ]; then
     if [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
         # The finished stage's tables stay in the repository (small), its checkpoint does not.
-        n=$(find "$ROOT/model/weights/run-history" -mindepth 1 -maxdepth 1 2>/dev/null | wc -l)
+        mkdir -p "$ROOT/model/weights/run-history"
+        n=$(find "$ROOT/model/weights/run-history" -mindepth 1 -maxdepth 1 | wc -l)
         archive="$ROOT/model/weights/run-history/$(printf '%02d' $((n + 1)))"
         mkdir -p "$archive"
         cp "$RUN_KEPT"/*.csv "$RUN_KEPT/config.json" "$archive/"
