@@ -26,7 +26,7 @@ use scenefilter_msgs::sensor_msgs::{CameraInfo, Image};
 use scenefilter_msgs::std_msgs::Header;
 use scenefilter_node::diagnostics::value;
 use scenefilter_tests::graph::{
-    ms_of, position as pos, reliable, speed, spin_node, stamp, subscribe, Outputs,
+    ms_of, position as pos, reliable, speed, spin_node, stamp, subscribe, Outputs, FLOW_USED_TOPIC,
 };
 use scenefilter_tests::procs::Proc;
 use scenefilter_tests::{in_private_netns, loopback_context};
@@ -190,6 +190,8 @@ fn bag_replay_into_the_node_on_the_shipped_weights() {
         let ctx = loopback_context(DOMAIN);
         let mut dds = spin_node(&ctx, "/e2e", "bag_checker");
         Outputs::subscribe_all(&mut dds, &rx, DEPTH);
+        // Every image output read: none is skipped for want of a reader.
+        Outputs::subscribe_image(&mut dds, &rx, FLOW_USED_TOPIC, DEPTH);
         let tap = sent.clone();
         subscribe(
             &mut dds,

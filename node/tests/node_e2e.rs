@@ -14,7 +14,8 @@ use scenefilter_msgs::image;
 use scenefilter_msgs::sensor_msgs::Image;
 use scenefilter_node::diagnostics::value;
 use scenefilter_tests::graph::{
-    camera, flow, position, publisher, reliable, spin_node, stamp, Outputs, IMAGE_TOPICS,
+    camera, flow, position, publisher, reliable, spin_node, stamp, Outputs,
+    FLOW_USED_TOPIC as FLOW_USED, IMAGE_TOPICS,
 };
 use scenefilter_tests::procs::{node_command, Proc};
 use scenefilter_tests::{in_private_netns, loopback_context};
@@ -22,7 +23,6 @@ use scenefilter_tests::{in_private_netns, loopback_context};
 const DOMAIN: u16 = 77;
 const W: u32 = 64;
 const H: u32 = 32;
-const FLOW_USED: &str = "/scenefilter/optical_flow";
 
 #[test]
 fn node_end_to_end_over_loopback() {

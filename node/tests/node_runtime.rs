@@ -199,8 +199,9 @@ async fn exchange() {
         .await;
     assert_eq!(
         count(&d, "unsubscribed_image_skips"),
-        12,
-        "3 image outputs x 4 frames skipped (a reader whose QoS cannot match is no reader)"
+        16,
+        "4 image outputs (segmentation, its colour, depth, flow) x 4 frames skipped (a reader \
+         whose QoS cannot match is no reader)"
     );
     assert_eq!(
         count(&d, "unread_state_skips"),
@@ -253,8 +254,8 @@ async fn exchange() {
         .await;
     assert_eq!(
         count(&d, "unsubscribed_image_skips"),
-        3 * without + 2 * d_frames,
-        "segmentation and its colour stay skipped while depth is built"
+        4 * without + 3 * d_frames,
+        "segmentation, its colour and the flow stay skipped while depth is built"
     );
     assert!(rx.lock().unwrap().images.len() == 1);
 

@@ -142,6 +142,10 @@ pub const IMAGE_TOPICS: [&str; 3] = [
     "/scenefilter/depth",
 ];
 
+/// The flow the network ran with (32FC2 at the model's size): an image output, apart from
+/// [`IMAGE_TOPICS`] because its size is not the outputs'.
+pub const FLOW_USED_TOPIC: &str = "/scenefilter/optical_flow";
+
 /// Every message of the node's outputs that a test received, per topic in arrival order.
 #[derive(Default)]
 pub struct Outputs {
