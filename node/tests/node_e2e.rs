@@ -186,6 +186,7 @@ async fn exchange() {
         ("/scenefilter/segmentation", "mono8"),
         ("/scenefilter/segmentation/color", "rgb8"),
         ("/scenefilter/depth", "32FC1"),
+        (FLOW_USED, "32FC2"),
     ] {
         let imgs = &r.images[topic];
         let stamps: BTreeSet<(i32, u32)> = imgs
@@ -206,18 +207,8 @@ async fn exchange() {
     }
     // The flow the network ran with, at the model's 64x32: the topic's (2, 0) px; a stream's
     // first frame (stamp 0, at the start and after the loop) may run with zero flow instead.
-    let flows = &r.images[FLOW_USED];
-    let stamps: BTreeSet<(i32, u32)> = flows
-        .iter()
-        .map(|i| (i.header.stamp.sec, i.header.stamp.nanosec))
-        .collect();
-    let want: BTreeSet<(i32, u32)> = expect.iter().map(|t| (t.sec, t.nanosec)).collect();
-    assert_eq!(stamps, want, "{FLOW_USED} stamps");
-    for img in flows {
-        assert_eq!(
-            (img.encoding.as_str(), img.width, img.height),
-            ("32FC2", W, H)
-        );
+    // (Its count, stamps, encoding, size and frame id are checked with the images above.)
+    for img in &r.images[FLOW_USED] {
         let f = image::to_flow(img).expect("a well-formed 32FC2 image");
         let first = img.header.stamp == stamp(0) && f.pixels().all(|p| p.0 == [0.0, 0.0]);
         let want = if first { [0.0, 0.0] } else { [2.0, 0.0] };

@@ -62,6 +62,13 @@ if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW" ]; then
     exit 2
 fi
 BIN="$ROOT/target/release"
+# glibc keeps freed memory for the next step instead of handing it back and faulting it in
+# again (the node does the same with mallopt, node/src/allocator.rs): `bench_step --train`
+# at 128x256, three alternated rounds on an idle machine, 576-625 ms a step against 599-701.
+# Values the user set win.
+export MALLOC_MMAP_THRESHOLD_="${MALLOC_MMAP_THRESHOLD_:-33554432}"
+export MALLOC_TRIM_THRESHOLD_="${MALLOC_TRIM_THRESHOLD_:-536870912}"
+export MALLOC_TOP_PAD_="${MALLOC_TOP_PAD_:-67108864}"
 
 step() { printf '\n== %s (%s)\n' "$1" "$(date -u +%H:%M:%S)"; }
 
