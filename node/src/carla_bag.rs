@@ -204,12 +204,7 @@ fn flow_image(frame: &FrameData) -> anyhow::Result<FlowImage> {
             f.height
         );
     }
-    let mut uv = Vec::with_capacity(plane * 2);
-    for i in 0..plane {
-        uv.push(f.data[i]);
-        uv.push(f.data[plane + i]);
-    }
-    FlowImage::from_raw(width as u32, height as u32, uv).context("flow buffer")
+    FlowImage::from_raw(width as u32, height as u32, f.interleaved()).context("flow buffer")
 }
 
 fn depth_image(frame: &FrameData) -> anyhow::Result<Float1Image> {

@@ -219,10 +219,6 @@ impl OutputSet {
         OutputSet(self.0 | (1 << o as u16))
     }
 
-    pub fn without(self, o: Output) -> OutputSet {
-        OutputSet(self.0 & !(1 << o as u16))
-    }
-
     /// The outputs built only when read ([`When::Read`]) that are in the set.
     pub fn images(self) -> OutputSet {
         OUTPUTS
@@ -401,15 +397,8 @@ pub fn depth_image(
 /// `32FC2` (u, v) pixel pairs of the flow the network ran with, at the model's input size.
 pub fn flow_used_image(out: &FrameOutput) -> Option<Result<Image, ImageError>> {
     out.flow_used.as_ref().map(|f| {
-        let n = f.width * f.height;
-        let (u, v) = f.data.split_at(n);
-        let pairs = u.iter().zip(v).flat_map(|(&u, &v)| [u, v]).collect();
-        match image::FlowImage::from_raw(f.width as u32, f.height as u32, pairs) {
-            Some(buf) => image::encode(
-                out.header.clone(),
-                image::BufferRef::Flow(&buf),
-                image::EncodeOptions::new(image::Encoding::F32C2),
-            ),
+        match image::FlowImage::from_raw(f.width as u32, f.height as u32, f.interleaved()) {
+            Some(buf) => image::from_flow(out.header.clone(), &buf),
             None => Err(ImageError::Empty {
                 width: f.width as u32,
                 height: f.height as u32,

@@ -155,6 +155,11 @@ impl FlowField {
     pub fn v(&self, row: usize, col: usize) -> f32 {
         self.data[self.width * self.height + row * self.width + col]
     }
+    /// The (u, v) pairs pixel by pixel, row-major: the layout of a `32FC2` image.
+    pub fn interleaved(&self) -> Vec<f32> {
+        let (u, v) = self.data.split_at(self.width * self.height);
+        u.iter().zip(v).flat_map(|(&u, &v)| [u, v]).collect()
+    }
 }
 
 /// Metric depth in metres (CARLA's planar depth along the camera's forward axis), row-major.

@@ -17,11 +17,11 @@ pub fn flow_color(u: f32, v: f32, max_mag: f32) -> [u8; 3] {
 /// The colour scale of a flow picture: the 98th percentile of `mags`, at least 1 px, so a
 /// few huge vectors near the camera do not wash out the rest.
 fn flow_scale(mut mags: Vec<f32>) -> f32 {
-    mags.sort_by(f32::total_cmp);
-    mags.get(mags.len() * 98 / 100)
-        .copied()
-        .unwrap_or(1.0)
-        .max(1.0)
+    let k = mags.len() * 98 / 100;
+    if k >= mags.len() {
+        return 1.0;
+    }
+    mags.select_nth_unstable_by(k, f32::total_cmp).1.max(1.0)
 }
 
 /// Planar flow (`u` then `v` planes, pixels) as interleaved RGB on the colour wheel of
