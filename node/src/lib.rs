@@ -1,7 +1,6 @@
 //! scenefilter-node: the ROS 2 side of scenefilter: the shared ROS context set-up, bag
 //! replay over DDS, and the bag tools the binaries in `src/bin/` are built from.
 
-pub mod allocator;
 pub mod bag_tools;
 pub mod bag_view;
 pub mod carla_bag;

@@ -8,6 +8,7 @@
 //! "the PyTorch original" in comments is that network and its training.
 
 pub mod agreement;
+pub mod allocator;
 pub mod backend;
 pub mod device;
 pub mod error;

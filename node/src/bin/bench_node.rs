@@ -148,7 +148,7 @@ impl Bare {
 
 fn main() -> anyhow::Result<()> {
     // As perception_node does, so that the bare step is timed under the same allocator.
-    scenefilter_node::allocator::keep_freed_memory();
+    scenefilter_net::allocator::keep_freed_memory();
     let a = Args::parse();
     if a.frames < 2 {
         bail!("--frames must be at least 2");

@@ -6,7 +6,7 @@ use anyhow::Context as _;
 use scenefilter_node::params::CommandLine;
 
 fn main() -> std::process::ExitCode {
-    let tuned = scenefilter_node::allocator::keep_freed_memory();
+    let tuned = scenefilter_net::allocator::keep_freed_memory();
     scenefilter_node::logging::init("info");
     if tuned {
         tracing::debug!("malloc: freed memory is kept for the next frame (see allocator.rs)");

@@ -138,6 +138,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() -> Result<()> {
+    // Before any other thread allocates: the step reuses its freed buffers (allocator.rs).
+    scenefilter_net::allocator::keep_freed_memory();
     let args = Args::parse();
     let (h, w) = (args.height, args.width);
     let mut config = SceneFilterConfig::seed().with_pretrain(args.pretrain);

@@ -104,6 +104,8 @@ fn checkpoint_state(weights: &Path) -> Result<Option<TrainerState>> {
 }
 
 fn main() -> Result<()> {
+    // Before any other thread allocates: the step reuses its freed buffers (allocator.rs).
+    scenefilter_net::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

@@ -54,6 +54,8 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    // Before any other thread allocates: the step reuses its freed buffers (allocator.rs).
+    scenefilter_net::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),

@@ -1,12 +1,11 @@
-//! glibc malloc settings for a process that allocates the same large buffers every frame.
+//! glibc malloc settings for a process that runs the CPU engine: its steps allocate the same
+//! large buffers every frame (tens of MB of activations at 512x256, more in training).
 //!
-//! The network's step allocates its activations afresh each frame (tens of MB at 512x256)
-//! on the inference thread, which glibc serves from a thread arena. With glibc's default
-//! (dynamic) thresholds, the freed buffers go back to the kernel between frames, and the
-//! next frame takes page faults on all of them again. Measured with `bench_node` (release,
-//! shipped weights, 512x256), that churn made the node's step ~30 % slower than the same
-//! step on the main thread (README-perception_node.md, Benchmark). Keeping freed memory
-//! costs nothing per frame: the node needs the same buffers again right away.
+//! With glibc's default (dynamic) thresholds the freed buffers go back to the kernel between
+//! steps, and the next step takes page faults on all of them again. Keeping freed memory costs
+//! nothing per step: the same buffers are needed again right away. The node, `train`,
+//! `evaluate` and `bench_step` call [`keep_freed_memory`] first thing in `main`; what it
+//! measured is in model/NETWORK.md (training step) and README-perception_node.md (the node).
 
 /// Environment variable that keeps glibc's defaults (`SCENEFILTER_MALLOC=default`), e.g.
 /// to measure what this changes.
