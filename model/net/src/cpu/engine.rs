@@ -6,7 +6,9 @@
 
 use rayon::prelude::*;
 
-use super::network::{frame_forward, CpuState, Seg};
+use super::decoders::Decoder;
+use super::kernels::exp_clamped_in_place;
+use super::network::{depth_clamp, frame_forward, CpuState};
 use super::ops::{Tape, Weights};
 use super::params::ParamStore;
 use super::plan::{Plan, Prepared};
@@ -183,21 +185,35 @@ impl CpuEngine {
             vals: &self.vals,
             convs: &self.convs,
         };
-        let seg = if segmentation { Seg::Run } else { Seg::Skip };
-        let size = [height, width];
-        let out = frame_forward(
+        let (filtered, pose) = frame_forward(
             &self.plan,
             wt,
             state,
             frame,
             flow,
-            size,
-            (seg, depth),
+            [height, width],
             &mut Tape::new(false),
         );
+        let decode = |d: Decoder| {
+            let frames = std::slice::from_ref(&filtered);
+            let (mut out, _, _) = d.forward(wt, frames, self.plan.hidden, state.dims, false);
+            out.pop().expect("one frame in, one out")
+        };
+        let logits = if segmentation {
+            decode(self.plan.seg_decoder())
+        } else {
+            Vec::new()
+        };
+        let mut depth_m = if depth {
+            decode(self.plan.depth_decoder())
+        } else {
+            Vec::new()
+        };
+        let (lo, hi) = depth_clamp();
+        exp_clamped_in_place(&mut depth_m, lo, hi);
         let classes = self.num_classes();
         let class_ids = if segmentation {
-            argmax_classes(&out.logits, classes)
+            argmax_classes(&logits, classes)
         } else {
             Vec::new()
         };
@@ -205,10 +221,10 @@ impl CpuEngine {
             height,
             width,
             classes,
-            logits: out.logits,
+            logits,
             class_ids,
-            depth_m: out.depth,
-            pose: out.pose,
+            depth_m,
+            pose,
         })
     }
 }

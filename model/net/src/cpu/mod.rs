@@ -6,12 +6,14 @@
 //! - [`plan`]: the ops of the network and their tensors, found by parameter id;
 //! - [`ops`]: forward and backward of each op, and the [`Tape`](ops) between them;
 //! - [`network`]: the walk over the plan, frame by frame, forward and in reverse;
+//! - [`decoders`]: the segmentation and depth decoders over a clip's frames;
 //! - [`engine`]: the streaming step; [`train`]: the training step;
 //! - [`kernels`]: convolutions (Winograd, im2col + sgemm), resampling and pooling, the cell;
 //! - [`params`]: the module's tensors as buffers; [`loss`]: the losses and their gradients;
 //!   [`adam`]: burn's Adam on buffers.
 
 pub mod adam;
+pub mod decoders;
 pub mod engine;
 pub mod kernels;
 pub mod loss;

@@ -1,7 +1,7 @@
 //! The CPU engine's training step of [`SceneFilter`], batch 1 (one clip of T frames): the
-//! [`Plan`]'s forward frame by frame with a recording [`Tape`] per frame, the clip's
-//! segmentation decoder (training-mode BatchNorm over the clip), the losses ([`super::loss`]),
-//! the backward walking the plan in reverse (last frame first, through time for both
+//! [`Plan`]'s forward frame by frame with a recording [`Tape`] per frame, the decoders over the
+//! clip (training-mode BatchNorm over its frames), the losses ([`super::loss`]), the backward
+//! walking the plan in reverse (the decoders, then last frame first, through time for both
 //! recurrences), then Adam ([`super::adam`]). It computes what burn autodiff computes for
 //! `forward_sequence` + `LossConfig::compute` + `AdamConfig` (tests check every gradient and
 //! the losses against burn's).
@@ -17,12 +17,10 @@
 
 use super::adam::Adam;
 use super::engine::{argmax_classes, check_len, check_size};
+use super::kernels::exp_clamped_in_place;
 use super::loss::losses_and_grads;
-use super::network::{
-    depth_clamp, frame_backward, frame_forward, seg_train_backward, seg_train_forward, Carries,
-    CpuState, FrameGrads, FrameOut, Seg,
-};
-use super::ops::{Tape, Weights};
+use super::network::{depth_clamp, frame_backward, frame_forward, Carries, CpuState, FrameGrads};
+use super::ops::{add, Buf, Tape, Weights};
 use super::params::ParamStore;
 use super::plan::Plan;
 use crate::error::{ModelError, Result};
@@ -192,19 +190,19 @@ impl CpuTrainer {
             vals: &self.store.values,
             convs: &convs,
         };
-        let (mut frames, mut tapes, hw) = forward_frames(plan, wt, clip);
-        let up0 = frames
-            .iter_mut()
-            .map(|o| o.up0.take().expect("the shared upsampled features"))
-            .collect();
-        let (logits, seg, bn_stats) = seg_train_forward(plan, wt, up0, hw);
-        let depth_pre: Vec<Vec<f32>> = frames
-            .iter_mut()
-            .map(|o| std::mem::take(&mut o.depth_pre))
-            .collect();
-        let depth: Vec<Vec<f32>> = frames.iter().map(|o| o.depth.clone()).collect();
-        let pose: Vec<[f32; 6]> = frames.iter().map(|o| o.pose).collect();
+        let (filtered, pose, mut tapes, hw) = forward_frames(plan, wt, clip);
+        let (seg, depth_decoder) = (plan.seg_decoder(), plan.depth_decoder());
+        let (logits, seg_rec, bn_stats) = seg.forward(wt, &filtered, plan.hidden, hw, true);
+        let (depth_pre, depth_rec, _) = depth_decoder.forward(wt, &filtered, plan.hidden, hw, true);
         let (lo, hi) = depth_clamp();
+        let depth: Vec<Vec<f32>> = depth_pre
+            .iter()
+            .map(|d| {
+                let mut m = d.clone();
+                exp_clamped_in_place(&mut m, lo, hi);
+                m
+            })
+            .collect();
         let (values, out) = losses_and_grads(
             &self.loss,
             &logits,
@@ -219,23 +217,14 @@ impl CpuTrainer {
             clip.pose,
         );
         let mut grads = self.store.zeros_like();
-        let mut g_up0 = seg_train_backward(plan, wt, out.logits, seg, hw, &mut grads);
+        let g_seg = seg.backward(wt, out.logits, seg_rec, hw, &mut grads);
+        let g_depth = depth_decoder.backward(wt, out.depth_pre, depth_rec, hw, &mut grads);
         let mut carry = Carries::default();
-        let frame_grads = out.depth_pre.into_iter().zip(out.pose).zip(g_up0.drain(..));
-        for (f, ((depth_pre, pose), up0)) in frame_grads.enumerate().rev() {
-            frame_backward(
-                plan,
-                wt,
-                FrameGrads {
-                    depth_pre,
-                    pose,
-                    up0,
-                },
-                size,
-                &mut carry,
-                &mut tapes[f],
-                &mut grads,
-            );
+        let frame_grads = out.pose.into_iter().zip(g_seg).zip(g_depth);
+        for (f, ((pose, mut filtered), g_depth)) in frame_grads.enumerate().rev() {
+            add(&mut filtered, &g_depth);
+            let g = FrameGrads { pose, filtered };
+            frame_backward(plan, wt, g, size, &mut carry, &mut tapes[f], &mut grads);
         }
         for (bn, mean, var) in bn_stats {
             // As burn: running = (1 - momentum) running + momentum batch.
@@ -284,27 +273,26 @@ impl CpuTrainer {
     }
 }
 
-/// The clip's frames forward, each recording on its tape: their outputs, the tapes, and the
-/// features' size.
+/// The clip's frames forward, each recording on its tape: the filtered features and the pose
+/// of each, the tapes, and the features' size.
 fn forward_frames(
     plan: &Plan,
     wt: Weights,
     clip: &TrainClip,
-) -> (Vec<FrameOut>, Vec<Tape>, [usize; 2]) {
+) -> (Vec<Buf>, Vec<[f32; 6]>, Vec<Tape>, [usize; 2]) {
     let (size, hw_in) = ([clip.height, clip.width], clip.height * clip.width);
     let mut state = CpuState::new();
-    let (mut frames, mut tapes) = (Vec::new(), Vec::new());
+    let (mut filtered, mut poses, mut tapes) = (Vec::new(), Vec::new(), Vec::new());
     for f in 0..clip.frames {
         let mut tape = Tape::new(true);
         let frame = &clip.images[f * 3 * hw_in..][..3 * hw_in];
         let flow = &clip.flows[f * 2 * hw_in..][..2 * hw_in];
-        let want = (Seg::Defer, true);
-        frames.push(frame_forward(
-            plan, wt, &mut state, frame, flow, size, want, &mut tape,
-        ));
+        let (x, pose) = frame_forward(plan, wt, &mut state, frame, flow, size, &mut tape);
+        filtered.push(x);
+        poses.push(pose);
         tapes.push(tape);
     }
-    (frames, tapes, state.dims)
+    (filtered, poses, tapes, state.dims)
 }
 
 /// The outputs of a training forward on one clip, as plain buffers.
