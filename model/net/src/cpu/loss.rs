@@ -43,49 +43,39 @@ pub fn losses_and_grads(
         }
     };
 
-    // Cross-entropy: per pixel log-softmax, then sum(w nll) / sum(w).
-    let per_frame: Vec<(f64, f64)> = (0..t)
+    // Cross-entropy: per pixel log-softmax, then sum(w nll) / sum(w); in the same pass the
+    // gradient w (softmax - onehot), scaled once sum(w) is known.
+    let per_frame: Vec<(f64, f64, Vec<f32>)> = (0..t)
         .into_par_iter()
         .map(|f| {
             let l = &logits[f];
             let ids = &class_ids[f * hw..(f + 1) * hw];
-            let (mut num, mut den) = (0.0f64, 0.0f64);
+            let (mut num, mut den, mut g) = (0.0f64, 0.0f64, vec![0.0f32; classes * hw]);
             for p in 0..hw {
                 let y = ids[p] as usize;
                 if Some(y) == ignore {
                     continue;
                 }
                 let (m, s) = max_and_sum_exp(l, classes, hw, p);
-                let log_p = l[y * hw + p] - m - s.ln();
                 let w = class_weight(y);
-                num -= (w * log_p) as f64;
+                num -= (w * (l[y * hw + p] - m - s.ln())) as f64;
                 den += w as f64;
+                for c in 0..classes {
+                    let softmax = (l[c * hw + p] - m).exp() / s;
+                    g[c * hw + p] = w * (softmax - if c == y { 1.0 } else { 0.0 });
+                }
             }
-            (num, den)
+            (num, den, g)
         })
         .collect();
     let num: f64 = per_frame.iter().map(|v| v.0).sum();
     let den: f64 = per_frame.iter().map(|v| v.1).sum::<f64>().max(1e-12);
     let seg = (num / den) as f32;
     let seg_scale = (config.segmentation_weight / den) as f32;
-    let g_logits: Vec<Vec<f32>> = (0..t)
-        .into_par_iter()
-        .map(|f| {
-            let l = &logits[f];
-            let ids = &class_ids[f * hw..(f + 1) * hw];
-            let mut g = vec![0.0f32; classes * hw];
-            for p in 0..hw {
-                let y = ids[p] as usize;
-                if Some(y) == ignore {
-                    continue;
-                }
-                let (m, s) = max_and_sum_exp(l, classes, hw, p);
-                let k = class_weight(y) * seg_scale;
-                for c in 0..classes {
-                    let softmax = (l[c * hw + p] - m).exp() / s;
-                    g[c * hw + p] = k * (softmax - if c == y { 1.0 } else { 0.0 });
-                }
-            }
+    let g_logits: Vec<Vec<f32>> = per_frame
+        .into_iter()
+        .map(|(_, _, mut g)| {
+            g.par_iter_mut().for_each(|v| *v *= seg_scale);
             g
         })
         .collect();

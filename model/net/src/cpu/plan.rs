@@ -219,29 +219,14 @@ impl Plan {
             store,
             convs: Vec::new(),
         };
-        let encoder: Vec<_> = model
-            .encoder
-            .convs
-            .iter()
-            .map(|c| b.block(c, true, true))
-            .collect();
-        let encoder_grad = |i: usize, p: ConvBlock| {
-            if i == 0 {
-                ConvBlock {
-                    conv: ConvP {
-                        grad_in: 0,
-                        ..p.conv
-                    },
-                    ..p
-                }
-            } else {
-                p
-            }
-        };
+        // The image needs no gradient.
+        let encoder = model.encoder.convs.iter().enumerate();
         let encoder = encoder
-            .into_iter()
-            .enumerate()
-            .map(|(i, p)| encoder_grad(i, p))
+            .map(|(i, c)| ConvBlock {
+                conv: b.conv(c, (i == 0).then_some(0), None),
+                relu: true,
+                pool: true,
+            })
             .collect();
         let gates = b.conv(&model.geometric_filter.gates, None, None);
         let hidden = model.geometric_filter.hidden_channels();
