@@ -5,6 +5,7 @@
 
 use rayon::prelude::*;
 
+use super::kernels::exp_approx;
 use crate::loss::{LossConfig, LossValues};
 
 /// The gradients of the total loss with respect to the network's raw outputs.
@@ -35,37 +36,23 @@ pub fn losses_and_grads(
 ) -> (LossValues, OutputGrads) {
     let t = logits.len();
     let hw = logits[0].len() / classes;
-    let ignore = config.ignore_index;
-    let class_weight = |y: usize| -> f32 {
-        match &config.class_weights {
-            Some(w) => w[y],
-            None => 1.0,
-        }
+    // The weight of class y, None where y is the ignored index.
+    let weight = |y: usize| -> Option<f32> {
+        let w = || config.class_weights.as_ref().map_or(1.0, |w| w[y]);
+        (config.ignore_index != Some(y)).then(w)
     };
 
-    // Cross-entropy: per pixel log-softmax, then sum(w nll) / sum(w); in the same pass the
-    // gradient w (softmax - onehot), scaled once sum(w) is known.
+    // Cross-entropy: sum(w nll) / sum(w), the gradient w (softmax - onehot) from the same
+    // pass, scaled once sum(w) is known.
     let per_frame: Vec<(f64, f64, Vec<f32>)> = (0..t)
         .into_par_iter()
         .map(|f| {
-            let l = &logits[f];
-            let ids = &class_ids[f * hw..(f + 1) * hw];
-            let (mut num, mut den, mut g) = (0.0f64, 0.0f64, vec![0.0f32; classes * hw]);
-            for p in 0..hw {
-                let y = ids[p] as usize;
-                if Some(y) == ignore {
-                    continue;
-                }
-                let (m, s) = max_and_sum_exp(l, classes, hw, p);
-                let w = class_weight(y);
-                num -= (w * (l[y * hw + p] - m - s.ln())) as f64;
-                den += w as f64;
-                for c in 0..classes {
-                    let softmax = (l[c * hw + p] - m).exp() / s;
-                    g[c * hw + p] = w * (softmax - if c == y { 1.0 } else { 0.0 });
-                }
-            }
-            (num, den, g)
+            cross_entropy(
+                &logits[f],
+                &class_ids[f * hw..(f + 1) * hw],
+                classes,
+                weight,
+            )
         })
         .collect();
     let num: f64 = per_frame.iter().map(|v| v.0).sum();
@@ -166,16 +153,63 @@ pub fn losses_and_grads(
     )
 }
 
-/// The largest logit of pixel `p` over `classes` planes of `hw` pixels, and the sum of the
-/// logits' exponentials shifted by it: the stable softmax denominator (log-sum-exp = m + ln s).
-fn max_and_sum_exp(logits: &[f32], classes: usize, hw: usize, p: usize) -> (f32, f32) {
-    let mut m = f32::NEG_INFINITY;
-    for c in 0..classes {
-        m = m.max(logits[c * hw + p]);
+/// Pixels per block of [`cross_entropy`]: each class plane is read a block at a time, so the
+/// max, the exponentials and the sums run along contiguous runs of pixels.
+const CE_BLOCK: usize = 512;
+
+/// The cross-entropy of one frame's logits `l` `[classes, hw]` against `ids` `[hw]`: the sum of
+/// the pixels' weighted negative log-likelihoods (log-softmax shifted by the max), the sum of
+/// their weights, and the former's gradient `w (softmax - onehot)` (zero where ignored).
+fn cross_entropy(
+    l: &[f32],
+    ids: &[u8],
+    classes: usize,
+    weight: impl Fn(usize) -> Option<f32>,
+) -> (f64, f64, Vec<f32>) {
+    let hw = ids.len();
+    let mut g = vec![0.0f32; classes * hw];
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    let mut block = vec![0.0f32; 3 * CE_BLOCK];
+    for p0 in (0..hw).step_by(CE_BLOCK) {
+        let n = CE_BLOCK.min(hw - p0);
+        let (m, rest) = block.split_at_mut(CE_BLOCK);
+        let (s, k) = rest.split_at_mut(CE_BLOCK);
+        let (m, s, k) = (&mut m[..n], &mut s[..n], &mut k[..n]);
+        m.copy_from_slice(&l[p0..p0 + n]);
+        for c in 1..classes {
+            m.iter_mut()
+                .zip(&l[c * hw + p0..][..n])
+                .for_each(|(m, &v)| *m = m.max(v));
+        }
+        s.fill(0.0);
+        for c in 0..classes {
+            let (gc, lc) = (&mut g[c * hw + p0..][..n], &l[c * hw + p0..][..n]);
+            for (((g, &v), &m), s) in gc.iter_mut().zip(lc).zip(&*m).zip(s.iter_mut()) {
+                *g = exp_approx(v - m);
+                *s += *g;
+            }
+        }
+        for (j, k) in k.iter_mut().enumerate() {
+            let y = ids[p0 + j] as usize;
+            *k = match weight(y) {
+                Some(w) => {
+                    num -= (w * (l[y * hw + p0 + j] - m[j] - s[j].ln())) as f64;
+                    den += w as f64;
+                    w / s[j]
+                }
+                None => 0.0,
+            };
+        }
+        for c in 0..classes {
+            let gc = &mut g[c * hw + p0..][..n];
+            gc.iter_mut().zip(&*k).for_each(|(g, &k)| *g *= k);
+        }
+        for j in 0..n {
+            let y = ids[p0 + j] as usize;
+            if let Some(w) = weight(y) {
+                g[y * hw + p0 + j] -= w;
+            }
+        }
     }
-    let mut s = 0.0f32;
-    for c in 0..classes {
-        s += (logits[c * hw + p] - m).exp();
-    }
-    (m, s)
+    (num, den, g)
 }

@@ -281,10 +281,19 @@ pub(super) fn forward(
 /// The rows of `A` (4x2) in Winograd F(2x2, 3x3)'s output transform `A^T m A`.
 const A: [[f32; 2]; 4] = [[1.0, 0.0], [1.0, 1.0], [1.0, -1.0], [0.0, -1.0]];
 
+/// `dst = p x + q y`: a row of [`A`] applied to two runs.
+#[inline(always)]
+fn a_row(dst: &mut [f32], x: &[f32], y: &[f32], [p, q]: [f32; 2]) {
+    for ((d, &x), &y) in dst.iter_mut().zip(x).zip(y) {
+        *d = p * x + q * y;
+    }
+}
+
 multiversion! {
     /// The output gradient's 2x2 tiles of strips `s0..s1` transformed by `A g A^T` (4x4, zero
     /// outside the plane), into `u[16, cout, tiles]`: each tile row split into its even and odd
-    /// columns first, so every one of the 16 outputs is a contiguous run.
+    /// columns first, so every step is a contiguous run; `A g` once per row of `A`, then its
+    /// columns.
     fn grad_transform(
         gy: &[f32],
         cout: usize,
@@ -297,32 +306,39 @@ multiversion! {
     ) {
         let (tw, hw) = (w.div_ceil(2), h * w);
         let n = (s1 - s0) * tw;
-        scratch.resize(4 * tw, 0.0);
+        scratch.resize(12 * tw, 0.0);
+        let (split, rows) = scratch.split_at_mut(4 * tw);
         for o in 0..cout {
             for s in s0..s1 {
-                for (k, eo) in scratch.chunks_exact_mut(2 * tw).enumerate() {
+                for (k, eo) in split.chunks_exact_mut(2 * tw).enumerate() {
                     let (e, od) = eo.split_at_mut(tw);
-                    e.fill(0.0);
-                    od.fill(0.0);
-                    if 2 * s + k < h {
-                        let row = &gy[o * hw + (2 * s + k) * w..][..w];
-                        for (t, pair) in row.chunks(2).enumerate() {
-                            e[t] = pair[0];
-                            od[t] = pair.get(1).copied().unwrap_or(0.0);
-                        }
+                    if 2 * s + k >= h {
+                        e.fill(0.0);
+                        od.fill(0.0);
+                        continue;
+                    }
+                    let row = &gy[o * hw + (2 * s + k) * w..][..w];
+                    for ((pair, e), od) in row.chunks_exact(2).zip(e.iter_mut()).zip(od.iter_mut()) {
+                        (*e, *od) = (pair[0], pair[1]);
+                    }
+                    if w % 2 == 1 {
+                        (e[tw - 1], od[tw - 1]) = (row[w - 1], 0.0);
                     }
                 }
-                let (e0, o0) = (&scratch[..tw], &scratch[tw..2 * tw]);
-                let (e1, o1) = (&scratch[2 * tw..3 * tw], &scratch[3 * tw..]);
+                let (r0, r1) = split.split_at(2 * tw);
+                let ((e0, o0), (e1, o1)) = (r0.split_at(tw), r1.split_at(tw));
+                // Row i of A g: (a, b) = p (e0, o0) + q (e1, o1), even and odd columns.
+                for (ab, pq) in rows.chunks_exact_mut(2 * tw).zip(A) {
+                    let (a, b) = ab.split_at_mut(tw);
+                    a_row(a, e0, e1, pq);
+                    a_row(b, o0, o1, pq);
+                }
                 let base = (s - s0) * tw;
-                for (i, [p, q]) in A.into_iter().enumerate() {
-                    for (j, [x, y]) in A.into_iter().enumerate() {
+                for (i, ab) in rows.chunks_exact(2 * tw).enumerate() {
+                    let (a, b) = ab.split_at(tw);
+                    for (j, xy) in A.into_iter().enumerate() {
                         let dst = &mut u[((i * 4 + j) * cout + o) * n + base..][..tw];
-                        for t in 0..tw {
-                            // Row i of A g is (a, b) = p (e0, o0) + q (e1, o1); then column j.
-                            let (a, b) = (p * e0[t] + q * e1[t], p * o0[t] + q * o1[t]);
-                            dst[t] = x * a + y * b;
-                        }
+                        a_row(dst, a, b, xy);
                     }
                 }
             }
