@@ -247,10 +247,13 @@ fn assert_grads_equal(
 }
 
 fn check_against_burn(config: SceneFilterConfig, loss: LossConfig, h: usize, w: usize, t: usize) {
+    let clip = OwnedClip::random(t, h, w, config.num_classes(), 7);
+    check_clip_against_burn(config, loss, clip);
+}
+
+fn check_clip_against_burn(config: SceneFilterConfig, loss: LossConfig, clip: OwnedClip) {
     let device = default_device().autodiff();
-    let classes = config.num_classes();
     let model = seeded_model(&config, &device, 5);
-    let clip = OwnedClip::random(t, h, w, classes, 7);
     let mut trainer = CpuTrainer::new(&model, loss.clone(), 1e-5).unwrap();
     let (burn_values, burn_grads) = burn_losses_and_grads(&model, &clip, &loss, &device);
     let (values, grads) = trainer.forward_backward(&clip.view()).unwrap();
@@ -301,6 +304,17 @@ fn cpu_train_gradients_equal_burn_in_pretrain_mode_with_all_loss_options() {
         3,
     );
     check_against_burn(SceneFilterConfig::tiny(5), loss, 32, 64, 2);
+}
+
+#[test]
+fn cpu_train_gradients_equal_burn_with_an_ignore_index_beyond_the_classes() {
+    // The usual void label, 255: no class and no class weight of its own.
+    let mut clip = OwnedClip::random(2, 32, 64, 5, 7);
+    clip.ids.iter_mut().step_by(7).for_each(|id| *id = 255);
+    let loss = LossConfig::new()
+        .with_class_weights(Some(vec![1.0, 2.0, 0.5, 3.0, 1.5]))
+        .with_ignore_index(Some(255));
+    check_clip_against_burn(SceneFilterConfig::tiny(5), loss, clip);
 }
 
 #[test]
