@@ -15,6 +15,7 @@ usage() {
 Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
                                        [--new-stage CONFIG.json] [--no-eval]
                                        [--lr LR] [--internal-flow-fraction F]
+                                       [--class-weights "[w0, w1, ...]"]
 
   --minutes M          train for at most M minutes this session (default 60); the run
                        stops after the step that passes it, with a checkpoint
@@ -29,6 +30,8 @@ Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
                        the run; Adam's moments carry over)
   --internal-flow-fraction F
                        likewise for the share of clips trained on the node's estimated flow
+  --class-weights W    likewise for the cross-entropy class weights (a JSON list, one per
+                       class, as recipe/class_weights.py prints them for the current data)
 
 Steps: build (release) -> data (recipe/data.sh) -> train --resume (or start) ->
 write model/weights/run/ back -> evaluate on the test towns -> train --plot.
@@ -42,6 +45,7 @@ NEW_STAGE=""
 EVAL=1
 SET_LR=""
 SET_FLOW=""
+SET_WEIGHTS=""
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -52,24 +56,17 @@ while [ $# -gt 0 ]; do
         --no-eval) EVAL=0 ;;
         --lr) SET_LR="$2"; shift ;;
         --internal-flow-fraction) SET_FLOW="$2"; shift ;;
+        --class-weights) SET_WEIGHTS="$2"; shift ;;
         *) echo "session.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
 done
 WORK="${WORK:-$DATA/run-work}"
-if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW" ]; then
-    echo "session.sh: --lr and --internal-flow-fraction change a kept run; a new stage takes them from its CONFIG" >&2
+if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS" ]; then
+    echo "session.sh: --lr, --internal-flow-fraction and --class-weights change a kept run; a new stage takes them from its CONFIG" >&2
     exit 2
 fi
 BIN="$ROOT/target/release"
-# glibc keeps freed memory for the next step instead of handing it back and faulting it in
-# again (the node does the same with mallopt, node/src/allocator.rs): `bench_step --train`
-# at 128x256, three alternated rounds on an idle machine, 576-625 ms a step against 599-701.
-# Values the user set win.
-export MALLOC_MMAP_THRESHOLD_="${MALLOC_MMAP_THRESHOLD_:-33554432}"
-export MALLOC_TRIM_THRESHOLD_="${MALLOC_TRIM_THRESHOLD_:-536870912}"
-export MALLOC_TOP_PAD_="${MALLOC_TOP_PAD_:-67108864}"
-
 step() { printf '\n== %s (%s)\n' "$1" "$(date -u +%H:%M:%S)"; }
 
 step "build"
@@ -101,15 +98,22 @@ elif [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
     step "train: resume the kept run for $MINUTES min"
     mkdir -p "$(dirname "$WORK")"
     cp -r "$RUN_KEPT" "$WORK"
-    if [ -n "$SET_LR$SET_FLOW" ]; then
-        python3 - "$WORK/config.json" "$SET_LR" "$SET_FLOW" <<'PY'
+    if [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS" ]; then
+        python3 - "$WORK/config.json" "$SET_LR" "$SET_FLOW" "$SET_WEIGHTS" <<'PY'
 import json, sys
-path, lr, flow = sys.argv[1:]
+path, lr, flow, weights = sys.argv[1:]
 config = json.load(open(path))
 for key, value in (("lr", lr), ("internal_flow_fraction", flow)):
     if value:
         print(f"session.sh: {key} {config[key]} -> {float(value)}")
         config[key] = float(value)
+if weights:
+    new = [float(w) for w in json.loads(weights)]
+    old = config["loss"]["class_weights"]
+    if len(new) != len(old):
+        sys.exit(f"session.sh: --class-weights has {len(new)} weights, the run has {len(old)} classes")
+    print(f"session.sh: class_weights {old} -> {new}")
+    config["loss"]["class_weights"] = new
 json.dump(config, open(path, "w"), indent=2)
 PY
     fi
