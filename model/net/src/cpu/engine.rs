@@ -7,8 +7,7 @@
 use rayon::prelude::*;
 
 use super::decoders::Decoder;
-use super::kernels::exp_clamped_in_place;
-use super::network::{depth_clamp, frame_forward, CpuState};
+use super::network::{depth_metres, frame_forward, CpuState};
 use super::ops::{Tape, Weights};
 use super::params::ParamStore;
 use super::plan::{Plan, Prepared};
@@ -204,13 +203,11 @@ impl CpuEngine {
         } else {
             Vec::new()
         };
-        let mut depth_m = if depth {
-            decode(self.plan.depth_decoder())
+        let depth_m = if depth {
+            depth_metres(decode(self.plan.depth_decoder()))
         } else {
             Vec::new()
         };
-        let (lo, hi) = depth_clamp();
-        exp_clamped_in_place(&mut depth_m, lo, hi);
         let classes = self.num_classes();
         let class_ids = if segmentation {
             argmax_classes(&logits, classes)

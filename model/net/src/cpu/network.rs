@@ -6,6 +6,7 @@
 
 use std::sync::Arc;
 
+use super::kernels::exp_clamped_in_place;
 use super::kernels::maps::{adaptive_avg_pool, relu_backward, resize_bilinear};
 use super::ops::{add, conv_lstm_backward, conv_lstm_forward, Buf, Carry, Grads, Tape, Weights};
 use super::plan::Plan;
@@ -40,6 +41,13 @@ impl CpuState {
 /// The log-depth clamp of the depth head.
 pub(crate) fn depth_clamp() -> (f32, f32) {
     (MIN_DEPTH_M.ln(), MAX_DEPTH_M.ln())
+}
+
+/// Depth in metres from the depth head's output: `exp(clamp(x))` by the clamp above.
+pub(crate) fn depth_metres(mut pre: Vec<f32>) -> Vec<f32> {
+    let (lo, hi) = depth_clamp();
+    exp_clamped_in_place(&mut pre, lo, hi);
+    pre
 }
 
 /// Resolution `[h, w]` scaled by `2^shift` (negative: halved).

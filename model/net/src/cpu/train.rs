@@ -17,9 +17,10 @@
 
 use super::adam::Adam;
 use super::engine::{argmax_classes, check_len, check_size};
-use super::kernels::exp_clamped_in_place;
 use super::loss::losses_and_grads;
-use super::network::{depth_clamp, frame_backward, frame_forward, Carries, CpuState, FrameGrads};
+use super::network::{
+    depth_clamp, depth_metres, frame_backward, frame_forward, Carries, CpuState, FrameGrads,
+};
 use super::ops::{add, Buf, Tape, Weights};
 use super::params::ParamStore;
 use super::plan::Plan;
@@ -195,14 +196,7 @@ impl CpuTrainer {
         let (logits, seg_rec, bn_stats) = seg.forward(wt, &filtered, plan.hidden, hw, true);
         let (depth_pre, depth_rec, _) = depth_decoder.forward(wt, &filtered, plan.hidden, hw, true);
         let (lo, hi) = depth_clamp();
-        let depth: Vec<Vec<f32>> = depth_pre
-            .iter()
-            .map(|d| {
-                let mut m = d.clone();
-                exp_clamped_in_place(&mut m, lo, hi);
-                m
-            })
-            .collect();
+        let depth: Vec<Vec<f32>> = depth_pre.iter().cloned().map(depth_metres).collect();
         let (values, out) = losses_and_grads(
             &self.loss,
             &logits,
