@@ -408,7 +408,7 @@ fn labels_agree_with_depth_and_motion() {
             assert_eq!(f.class_ids[i], ids::VEHICLES);
             assert!(f.depth.data[i] < 4.0, "{}", f.depth.data[i]);
             let (u, v) = (f.flow.u(47, 48), f.flow.v(47, 48));
-            assert!(u.hypot(v) < 0.05, "bonnet flow {u} {v}");
+            assert!(u.hypot(v) < 0.005, "bonnet flow {u} {v}");
         }
     }
     println!("{bonnets} of 8 sequences show the bonnet");

@@ -3,7 +3,7 @@
 //! [`super::roadside`] (plots: buildings, parks, front gardens), [`super::props`] (street
 //! furniture) and [`super::vegetation`]; the traffic by [`super::traffic`].
 
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -352,14 +352,13 @@ impl Scene {
             )
     }
 
-    /// The ego car's pose at `height` above the road.
+    /// A point of the ego car `height` above its road contact, rigid with the car: on a
+    /// slope it tilts with the car, so the camera and the bonnet keep their relative pose.
     pub(super) fn ego_pose(&self, time: f64, height: f64) -> Isometry3<f64> {
-        self.route.pose(
-            self.ego_s0 + self.ego_speed * time,
-            self.ego_d,
-            height,
-            false,
-        )
+        let on_road = self
+            .route
+            .pose(self.ego_s0 + self.ego_speed * time, self.ego_d, 0.0, false);
+        on_road * Translation3::new(0.0, 0.0, height)
     }
 }
 
