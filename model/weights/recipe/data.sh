@@ -35,7 +35,8 @@ make_set() {
 }
 
 make_set train \
-    "--towns 1,3,4,5,6,7 --sequences 80 --seed 2026" \
+    "--towns 1,3,5 --sequences 160 --seed 2026" \
+    "--towns 4,6,7 --sequences 80 --seed 2026" \
     "--towns 2 --sequences 12 --seed 2026"
 make_set test_in_style "--towns 10 --sequences 12 --seed 7777"
 make_set test_heldout "--towns 10 --sequences 12 --seed 7777 --style heldout"

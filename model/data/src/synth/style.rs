@@ -282,17 +282,19 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
 }
 
 /// Wider than the town's own character, so that CARLA's streets are inside the
-/// distribution: taller and denser blocks standing closer to the road (CARLA's frames are
-/// 31 % building and 8 % sky, the town characters alone gave 15 % and 22 %), and on some
+/// distribution: blocks 1.4-2.8x taller, denser and mostly flush with the sidewalk, and more
+/// street trees (CARLA's frames are 31 % building, 14 % vegetation and 8 % sky; the town
+/// characters alone gave 15 %, 2 % and 22 %), and on some
 /// sequences facade, glass, foliage and asphalt colours drawn from ranges wider than the
 /// town's palette (muted facades of any hue, pale mirrored glass, yellow- to blue-green
 /// leaves, asphalt from near black to pale grey).
 fn widen_city(st: &mut TownStyle, rng: &mut ChaCha8Rng) {
-    let taller = rng.random_range(1.1..2.0);
+    let taller = rng.random_range(1.4..2.8);
     st.building_height = (st.building_height.0 * taller, st.building_height.1 * taller);
-    st.building_prob = (st.building_prob * rng.random_range(1.1..1.4)).min(0.95);
+    st.building_prob = (st.building_prob * rng.random_range(1.2..1.5)).min(0.95);
     st.park_prob *= rng.random_range(0.4..1.0);
-    st.flush_facade_prob = rng.random_range(0.35..0.8);
+    st.street_tree_prob = (st.street_tree_prob + rng.random_range(0.1..0.4)).min(0.9);
+    st.flush_facade_prob = rng.random_range(0.5..0.9);
     if rng.random_bool(0.4) {
         for c in st.buildings.iter_mut() {
             let hue = rng.random_range(0.0..360.0);
