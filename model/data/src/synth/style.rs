@@ -284,7 +284,7 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
 /// Wider than the town's own character, so that CARLA's streets are inside the
 /// distribution: blocks 1.4-2.8x taller, denser and mostly flush with the sidewalk, and more
 /// street trees (CARLA's frames are 31 % building, 14 % vegetation and 8 % sky; the town
-/// characters alone gave 15 %, 2 % and 22 %), and on some
+/// characters alone gave 15 % building and 22 % sky), and on some
 /// sequences facade, glass, foliage and asphalt colours drawn from ranges wider than the
 /// town's palette (muted facades of any hue, pale mirrored glass, yellow- to blue-green
 /// leaves, asphalt from near black to pale grey).
