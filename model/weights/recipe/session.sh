@@ -15,7 +15,7 @@ usage() {
 Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
                                        [--new-stage CONFIG.json] [--no-eval]
                                        [--lr LR] [--internal-flow-fraction F]
-                                       [--class-weights "[w0, w1, ...]"]
+                                       [--class-weights "[w0, w1, ...]"] [--size HxW]
 
   --minutes M          train for at most M minutes this session (default 60); the run
                        stops after the step that passes it, with a checkpoint
@@ -32,6 +32,9 @@ Usage: model/weights/recipe/session.sh [--minutes M] [--data DIR] [--work DIR]
                        likewise for the share of clips trained on the node's estimated flow
   --class-weights W    likewise for the cross-entropy class weights (a JSON list, one per
                        class, as recipe/class_weights.py prints them for the current data)
+  --size HxW           likewise for the training input size (e.g. 256x512: the run goes on at
+                       the seed's size with its weights and Adam's moments, which do not
+                       depend on the image size)
 
 Steps: build (release) -> data (recipe/data.sh) -> train --resume (or start) ->
 write model/weights/run/ back -> evaluate on the test towns -> train --plot.
@@ -46,6 +49,7 @@ EVAL=1
 SET_LR=""
 SET_FLOW=""
 SET_WEIGHTS=""
+SET_SIZE=""
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -57,13 +61,14 @@ while [ $# -gt 0 ]; do
         --lr) SET_LR="$2"; shift ;;
         --internal-flow-fraction) SET_FLOW="$2"; shift ;;
         --class-weights) SET_WEIGHTS="$2"; shift ;;
+        --size) SET_SIZE="$2"; shift ;;
         *) echo "session.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
 done
 WORK="${WORK:-$DATA/run-work}"
-if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS" ]; then
-    echo "session.sh: --lr, --internal-flow-fraction and --class-weights change a kept run; a new stage takes them from its CONFIG" >&2
+if [ -n "$NEW_STAGE" ] && [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS$SET_SIZE" ]; then
+    echo "session.sh: --lr, --internal-flow-fraction, --class-weights and --size change a kept run; a new stage takes them from its CONFIG" >&2
     exit 2
 fi
 BIN="$ROOT/target/release"
@@ -98,10 +103,10 @@ elif [ -f "$RUN_KEPT/checkpoints/latest.json" ]; then
     step "train: resume the kept run for $MINUTES min"
     mkdir -p "$(dirname "$WORK")"
     cp -r "$RUN_KEPT" "$WORK"
-    if [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS" ]; then
-        python3 - "$WORK/config.json" "$SET_LR" "$SET_FLOW" "$SET_WEIGHTS" <<'PY'
-import json, sys
-path, lr, flow, weights = sys.argv[1:]
+    if [ -n "$SET_LR$SET_FLOW$SET_WEIGHTS$SET_SIZE" ]; then
+        python3 - "$WORK/config.json" "$SET_LR" "$SET_FLOW" "$SET_WEIGHTS" "$SET_SIZE" <<'PY'
+import json, re, sys
+path, lr, flow, weights, size = sys.argv[1:]
 config = json.load(open(path))
 for key, value in (("lr", lr), ("internal_flow_fraction", flow)):
     if value:
@@ -114,6 +119,13 @@ if weights:
         sys.exit(f"session.sh: --class-weights has {len(new)} weights, the run has {len(old)} classes")
     print(f"session.sh: class_weights {old} -> {new}")
     config["loss"]["class_weights"] = new
+if size:
+    match = re.fullmatch(r"(\d+)x(\d+)", size)
+    if not match or min(map(int, match.groups())) < 16:
+        sys.exit(f"session.sh: --size {size!r} is not HEIGHTxWIDTH (e.g. 256x512)")
+    height, width = map(int, match.groups())
+    print(f"session.sh: size {config['height']}x{config['width']} -> {height}x{width}")
+    config["height"], config["width"] = height, width
 json.dump(config, open(path, "w"), indent=2)
 PY
     fi
