@@ -254,7 +254,8 @@ impl Scene {
         let d = side * (self.road_half + 1.1);
         let mut s = s_lo + rng.random_range(0.0..8.0);
         while s < s_hi {
-            let gap = rng.random_range(7.0..14.0);
+            let (gap_lo, gap_hi) = self.style.street_tree_gap;
+            let gap = rng.random_range(gap_lo..gap_hi);
             if self.crossing_overlap(s - 3.0, s + 3.0).is_some()
                 || !rng.random_bool(self.style.street_tree_prob)
                 || !self.route.clear_of_road(
@@ -273,7 +274,8 @@ impl Scene {
             let base = self.route.point(s, d, ROAD_LIFT + CURB_HEIGHT);
             self.statics
                 .cuboid(base - Vector3::new(0.0, 0.0, 0.01), th, 1.1, 1.1, 0.02, pit);
-            let scale = rng.random_range(0.8..1.2);
+            let (scale_lo, scale_hi) = self.style.street_tree_scale;
+            let scale = rng.random_range(scale_lo..scale_hi);
             tree(&mut self.statics, rng, base, scale, tm);
             s += gap;
         }

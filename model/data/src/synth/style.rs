@@ -70,8 +70,11 @@ pub struct TownStyle {
     pub lit_windows: f32,
     pub glass: [f32; 3],
     pub curb: [f32; 3],
-    /// Probability of a tree in a pit at the curb, every 7-14 m.
+    /// Probability of a tree in a pit at the curb, one each `street_tree_gap` metres (drawn
+    /// between the two bounds), of `street_tree_scale` (1 is a tree of 5-8 m).
     pub street_tree_prob: f64,
+    pub street_tree_gap: (f64, f64),
+    pub street_tree_scale: (f64, f64),
     /// Probability of a hedge or low wall in front of a building.
     pub front_prob: f64,
     /// Probability that a plot is a park (trees, bushes, a fence) instead of a building.
@@ -171,6 +174,8 @@ pub fn town_style(town: u32) -> TownStyle {
         glass: jitter(&mut rng, rgb(70, 85, 100), 0.1),
         curb: jitter(&mut rng, rgb(150, 150, 145), 0.08),
         street_tree_prob: (t.tree_prob * 1.1).min(0.85),
+        street_tree_gap: (7.0, 14.0),
+        street_tree_scale: (0.8, 1.2),
         front_prob: 0.45,
         park_prob: (0.6 * t.tree_prob * (1.0 - t.building_prob) + 0.08).min(0.5),
         crossing_spacing: if t.building_prob > 0.6 { 90.0 } else { 160.0 },
@@ -283,7 +288,7 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
 
 /// Wider than the town's own character, so that CARLA's streets are inside the
 /// distribution: blocks 1.4-2.8x taller, denser and mostly flush with the sidewalk, and more
-/// street trees (CARLA's frames are 31 % building, 14 % vegetation and 8 % sky; the town
+/// street trees, on most sequences larger and closer together (CARLA's frames are 31 % building, 14 % vegetation and 8 % sky; the town
 /// characters alone gave 15 % building and 22 % sky), and on some
 /// sequences facade, glass, foliage and asphalt colours drawn from ranges wider than the
 /// town's palette (muted facades of any hue, pale mirrored glass, yellow- to blue-green
@@ -294,6 +299,13 @@ fn widen_city(st: &mut TownStyle, rng: &mut ChaCha8Rng) {
     st.building_prob = (st.building_prob * rng.random_range(1.2..1.5)).min(0.95);
     st.park_prob *= rng.random_range(0.4..1.0);
     st.street_tree_prob = (st.street_tree_prob + rng.random_range(0.1..0.4)).min(0.9);
+    if rng.random_bool(0.6) {
+        // Avenues of large trees, closer together, their canopies over the road and in front
+        // of the upper storeys.
+        let lo = rng.random_range(1.0..1.3);
+        st.street_tree_scale = (lo, lo + rng.random_range(0.2..0.5));
+        st.street_tree_gap = (rng.random_range(5.0..7.0), rng.random_range(8.0..11.0));
+    }
     st.flush_facade_prob = rng.random_range(0.5..0.9);
     if rng.random_bool(0.4) {
         for c in st.buildings.iter_mut() {
