@@ -70,10 +70,11 @@ pub struct TownStyle {
     pub lit_windows: f32,
     pub glass: [f32; 3],
     pub curb: [f32; 3],
-    /// Probability of a tree in a pit at the curb, one each `street_tree_gap` metres (drawn
-    /// between the two bounds), of `street_tree_scale` (1 is a tree of 5-8 m).
+    /// Probability of a tree in a pit at the curb, at each place along the street.
     pub street_tree_prob: f64,
+    /// Bounds of the distance between those places, metres.
     pub street_tree_gap: (f64, f64),
+    /// Bounds of a street tree's scale (1 is a tree of 5-8 m).
     pub street_tree_scale: (f64, f64),
     /// Probability of a hedge or low wall in front of a building.
     pub front_prob: f64,
@@ -288,11 +289,11 @@ pub fn sequence_style(town: u32, rng: &mut ChaCha8Rng) -> TownStyle {
 
 /// Wider than the town's own character, so that CARLA's streets are inside the
 /// distribution: blocks 1.4-2.8x taller, denser and mostly flush with the sidewalk, and more
-/// street trees, on most sequences larger and closer together (CARLA's frames are 31 % building, 14 % vegetation and 8 % sky; the town
-/// characters alone gave 15 % building and 22 % sky), and on some
-/// sequences facade, glass, foliage and asphalt colours drawn from ranges wider than the
-/// town's palette (muted facades of any hue, pale mirrored glass, yellow- to blue-green
-/// leaves, asphalt from near black to pale grey).
+/// street trees, on most sequences larger and closer together (CARLA's frames are 31 %
+/// building, 14 % vegetation and 8 % sky; the town characters alone gave 15 % building and
+/// 22 % sky), and on some sequences facade, glass, foliage and asphalt colours drawn from
+/// ranges wider than the town's palette (muted facades of any hue, pale mirrored glass,
+/// yellow- to blue-green leaves, asphalt from near black to pale grey).
 fn widen_city(st: &mut TownStyle, rng: &mut ChaCha8Rng) {
     let taller = rng.random_range(1.4..2.8);
     st.building_height = (st.building_height.0 * taller, st.building_height.1 * taller);
